@@ -116,8 +116,11 @@ notebooks: $(STAMP)
 	  ../$(VENV)/bin/jupyter nbconvert --to notebook --execute --inplace --ExecutePreprocessor.timeout=900 "$$nb" || exit 1; \
 	done
 
+# Benchmarks run with OpenMP's spinning wait policy (the libgomp default, and what `mbrl run`
+# gets outside make): PASSIVE, right for make test on a shared machine, wakes sleeping worker
+# threads at every parallel region and measured up to 2x slower on these small matmuls.
 bench: $(STAMP)
-	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+	@for b in benchmarks/bench_*.py; do echo "== $$b"; OMP_WAIT_POLICY=ACTIVE $(PY) $$b || exit 1; done
 
 # The book's animations (book/media/*.gif) from the library's own code: trains small models,
 # runs MPC and films it; MuJoCo renders headless. A few minutes on 2 cores.

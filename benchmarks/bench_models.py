@@ -1,7 +1,7 @@
 """Speed of the fused ensemble against a Python loop of members and against the machine's matmul.
 
 Run: ``.venv/bin/python benchmarks/bench_models.py`` (``make bench``). Takes about a minute.
-Every variant is timed in the same run, interleaved (the order rotates each round), and the
+Every variant is timed in the same run, interleaved (in a new random order each round), and the
 median over rounds is reported, so a noisy shared machine affects all variants alike. Make
 sure nothing else heavy runs: the load average is printed before and after.
 
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import platform
+import random
 import statistics
 import time
 from collections.abc import Callable
@@ -24,7 +25,8 @@ from mbrl_lib.models import DynamicsModel, EnsembleMLP
 
 THREADS = 2
 OBS, ACT, HIDDEN, ROWS, TRAIN_BATCH = 21, 6, 250, 1000, 512
-ROUNDS, WARMUP = 25, 3
+SMALL_ROWS = 100   # a small batch, where per-call overhead rather than the matmuls decides
+ROUNDS, WARMUP = 30, 3
 
 
 def cpu_model() -> str:
@@ -60,8 +62,11 @@ def interleaved(variants: dict[str, tuple[Callable[[], object], int]],
         for _ in range(WARMUP):
             fn()
     samples: dict[str, list[float]] = {n: [] for n in names}
-    for r in range(rounds):
-        order = names[r % len(names):] + names[: r % len(names)]   # rotate: no variant always first
+    rng = random.Random(0)
+    for _ in range(rounds):
+        # a fresh random order every round: no variant always runs first or always after
+        # the same neighbour (which leaves the caches in its own state)
+        order = rng.sample(names, len(names))
         for name in order:
             fn, inner = variants[name]
             t0 = time.perf_counter()
@@ -94,6 +99,7 @@ def main() -> None:
     load_before = os.getloadavg()
     print(f"CPU: {cpu_model()} ({os.cpu_count()} logical cores; {cpu_flags()})")
     print(f"torch {torch.__version__}, torch threads: {torch.get_num_threads()} (set explicitly), "
+          f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset (libgomp default)')}, "
           f"load average before: {load_before[0]:.2f} {load_before[1]:.2f} {load_before[2]:.2f}")
     sizes = (OBS + ACT, HIDDEN, HIDDEN, OBS)
 
@@ -126,11 +132,13 @@ def main() -> None:
         m.inference_chunk_rows = chunk
         return m
 
-    for e in (3, 5, 10):
+    for e, rows in ((3, ROWS), (5, ROWS), (10, ROWS), (3, SMALL_ROWS), (10, SMALL_ROWS)):
         net = EnsembleMLP(e, OBS + ACT, OBS, (HIDDEN, HIDDEN))
         members = loop_members(e, sizes)
-        x = torch.randn(e, ROWS, OBS + ACT)
-        obs, act = torch.randn(e, ROWS, OBS), torch.randn(e, ROWS, ACT)
+        x = torch.randn(e, rows, OBS + ACT)
+        obs, act = torch.randn(e, rows, OBS), torch.randn(e, rows, ACT)
+        tag = f"E={e}" if rows == ROWS else f"E={e} N={rows}"
+        inner = 5 if rows == ROWS else 50
         m_auto, m_one = dynamics_model(e), dynamics_model(e, chunk=0)
 
         def fused(net=net, x=x):
@@ -152,14 +160,15 @@ def main() -> None:
                 return h
 
         group = {
-            f"loop fwd E={e}": (loop, 5),
-            f"fused EnsembleMLP fwd E={e}": (fused, 5),
-            f"fused bare baddbmm E={e}": (plain, 5),
-            f"predict_members E={e}": (lambda m=m_auto, o=obs, a=act: m.predict_members(o, a), 5),
-            f"predict_members 1 pass E={e}": (lambda m=m_one, o=obs, a=act: m.predict_members(o, a), 5),
+            f"loop fwd {tag}": (loop, inner),
+            f"fused EnsembleMLP fwd {tag}": (fused, inner),
+            f"fused bare baddbmm {tag}": (plain, inner),
+            f"predict_members {tag}": (lambda m=m_auto, o=obs, a=act: m.predict_members(o, a), inner),
         }
+        if rows == ROWS:
+            group[f"predict_members 1 pass {tag}"] = (lambda m=m_one, o=obs, a=act: m.predict_members(o, a), inner)
         variants.update(group)
-        flops.update({k: mlp_flops(e, ROWS, sizes) for k in group})
+        flops.update({k: mlp_flops(e, rows, sizes) for k in group})
 
     # ---- bf16 inference ------------------------------------------------------------------
     model16 = dynamics_model(3, torch.bfloat16)
@@ -223,6 +232,10 @@ def main() -> None:
               f"bare baddbmm {lp / t[f'fused bare baddbmm E={e}']:.2f}, "
               f"predict_members {lp / t[f'predict_members E={e}']:.2f}, "
               f"predict_members 1 pass {lp / t[f'predict_members 1 pass E={e}']:.2f}")
+    for e in (3, 10):
+        tag = f"E={e} N={SMALL_ROWS}"
+        print(f"  {tag}: EnsembleMLP.forward {t[f'loop fwd {tag}'] / t[f'fused EnsembleMLP fwd {tag}']:.2f}, "
+              f"predict_members {t[f'loop fwd {tag}'] / t[f'predict_members {tag}']:.2f}")
     print(f"  bf16 speed-up of predict_members E=3 (fp32 / bf16 time): "
           f"{t['predict_members E=3'] / t['predict_members bf16 E=3']:.2f}")
     bmm3 = gf["bmm fp32 3x(1000x250x250)"]

@@ -66,15 +66,33 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+def own_running_threads() -> int:
+    """Threads of this process that are runnable now (OpenMP workers spin while they wait)."""
+    n = 0
+    for stat in Path("/proc/self/task").glob("*/stat"):
+        try:
+            # state is the field after the parenthesised command name
+            if stat.read_text().rsplit(")", 1)[1].split()[0] == "R":
+                n += 1
+        except (OSError, IndexError):
+            pass
+    return max(n, 1)
+
+
 def others_running(samples: int = 10, interval: float = 0.03) -> float:
-    """Mean number of runnable tasks besides this one (from /proc/loadavg) over a short window."""
+    """Mean number of runnable tasks of OTHER processes (from /proc/loadavg) over a short window.
+
+    The system-wide count includes this process's own runnable threads (with the spinning
+    OpenMP wait policy a worker thread stays runnable between parallel regions), so those
+    are subtracted.
+    """
     vals = []
     for _ in range(samples):
         try:
             running = int(Path("/proc/loadavg").read_text().split()[3].split("/")[0])
         except (OSError, ValueError, IndexError):
             return float("nan")
-        vals.append(max(running - 1, 0))
+        vals.append(max(running - own_running_threads(), 0))
         time.sleep(interval)
     return float(np.mean(vals))
 
@@ -247,7 +265,8 @@ def main(argv: list[str] | None = None) -> int:
     print("== planning benchmark (half-cheetah config)")
     print(f"cpu: {cpu_model()} ({os.cpu_count()} logical cpus)")
     print(f"python {platform.python_version()}, torch {torch.__version__}, numpy {np.__version__}, "
-          f"torch threads {torch.get_num_threads()} (set explicitly)")
+          f"torch threads {torch.get_num_threads()} (set explicitly), "
+          f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset (libgomp default)')}")
     print(f"config: {NUM_SEQUENCES} sequences, horizon {HORIZON}, {ENSEMBLE} members of "
           f"{OBS_DIM + ACT_DIM}-{'-'.join(map(str, HIDDEN))}-{OBS_DIM}, CEM {CEM_ITERS} iterations, "
           f"{CEM_ELITES} elites; reward {ENV_ID}")

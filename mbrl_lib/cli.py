@@ -26,8 +26,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("config", nargs="?", help="shipped config name or YAML path")
     run.add_argument("--seed", type=int, default=None, help="random seed (overrides the config)")
     run.add_argument("--out", default=None, help="run folder (default runs/<name>/seed<seed>)")
-    run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                     help="override one config key; repeat for several")
+    run.add_argument("--set", dest="overrides", action="extend", nargs="+", default=[], metavar="KEY=VALUE",
+                     help="override config keys (--set a=1 b=2, or --set repeated)")
     run.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
     run.add_argument("--no-progress", action="store_true", help="print one line per iteration instead of bars")
 
@@ -46,8 +46,8 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("--results", default="results", help="results folder")
     rep.add_argument("--only", default=None, help="only experiments whose name contains this")
     rep.add_argument("--seeds", default="1", help="comma-separated seeds (default 1)")
-    rep.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                     help="extra override for every run (e.g. num_threads=1)")
+    rep.add_argument("--set", dest="overrides", action="extend", nargs="+", default=[], metavar="KEY=VALUE",
+                     help="extra overrides for every run (e.g. num_threads=1)")
     rep.add_argument("--dry-run", action="store_true", help="print the commands and their state only")
 
     sub.add_parser("configs", help="list the shipped configs")
@@ -71,7 +71,10 @@ def _run(args) -> int:
         out = args.resume
     else:
         if args.config is None:
-            raise SystemExit("mbrl run: give a CONFIG (a shipped name or a YAML path); 'mbrl configs' lists them")
+            stray = [o for o in args.overrides if "=" not in o]
+            hint = (f" ({stray[0]!r} was read as a --set value: put CONFIG before --set)" if stray else "")
+            raise SystemExit("mbrl run: give a CONFIG (a shipped name or a YAML path); "
+                             f"'mbrl configs' lists them{hint}")
         cfg = load_config(args.config, overrides, seed=args.seed)
         rows = run_experiment(cfg, args.out, command=args.command_line)
         from mbrl_lib.experiments.runner import default_out_dir

@@ -148,6 +148,8 @@ def test_fused_ensemble_equals_loop_of_linear_members(activation, act_cls):
     out = net(x)
     ref = torch.stack([m(x[e]) for e, m in enumerate(members)])
     torch.testing.assert_close(out, ref, atol=1e-5, rtol=1e-5)
+    with torch.no_grad():   # the in-place activation path
+        torch.testing.assert_close(net(x), ref, atol=1e-5, rtol=1e-5)
     # gradients of the same loss agree member by member
     w = torch.randn_like(out)
     (out * w).sum().backward()
@@ -262,6 +264,29 @@ def test_prediction_shapes_for_any_batch_shape(batch):
     assert m.predict_members(torch.randn(3, 0, OBS), torch.randn(3, 0, ACT)).shape == (3, 0, OBS)
 
 
+def test_predictions_do_not_alias_reused_scratch_buffers():
+    m = fitted_model()
+    obs, act = torch.randn(3, 50, OBS), torch.randn(3, 50, ACT)
+    first = m.predict_members(obs, act)
+    keep = first.clone()
+    small = m.predict_members(obs[:, :7], act[:, :7])          # smaller: reuses the buffers
+    torch.testing.assert_close(small, keep[:, :7], atol=1e-6, rtol=1e-6)
+    again = m.predict_members(obs + 1.0, act)
+    assert torch.equal(first, keep)                             # earlier result untouched
+    assert not torch.equal(again, first)
+    m.clear_inference_cache()
+    torch.testing.assert_close(m.predict_members(obs, act), keep)
+    # scratch buffers made under inference_mode still work outside it, and the other way
+    m.clear_inference_cache()
+    with torch.inference_mode():
+        inside = m.predict_members(obs, act)
+    torch.testing.assert_close(m.predict_members(obs, act), inside)
+    m.set_inference_dtype(torch.bfloat16)
+    with torch.inference_mode():
+        m.predict_members(obs, act)
+    m.predict_members(obs, act)
+
+
 def test_prediction_is_delta_with_normalization_formula():
     m = fitted_model(gaussian=True)
     nz = m.normalizer
@@ -274,6 +299,29 @@ def test_prediction_is_delta_with_normalization_formula():
     # member e really runs on obs[e]
     single = m.predict(obs[1], act[1])[1]
     torch.testing.assert_close(m.predict_members(obs, act)[1], single, atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("gaussian", [False, True])
+@pytest.mark.parametrize("activation", ["relu", "tanh", "silu", "elu"])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_inference_path_equals_network_forward_with_nonzero_biases(activation, dtype, gaussian):
+    # predict_members runs on cached, padded weights with the biases folded into an extra
+    # constant input channel; this checks that rewrite against the plain network forward.
+    torch.manual_seed(3)
+    m = fitted_model(activation=activation, hidden_sizes=(20, 13), gaussian=gaussian)
+    with torch.no_grad():
+        for layer in m.ensemble.layers:
+            layer.bias.normal_(0.0, 0.5)
+    nz = m.normalizer
+    obs, act = torch.randn(3, 40, OBS), torch.randn(3, 40, ACT)
+    x = torch.cat([nz.normalize_obs(obs), nz.normalize_act(act)], -1)
+    with torch.no_grad():
+        f = m.ensemble(x)
+    f = f[0] if gaussian else f          # the mean head
+    expected = obs + nz.delta_mean + (nz.delta_std + nz.eps) * f
+    m.set_inference_dtype(dtype)
+    tol = 1e-5 if dtype == torch.float32 else 5e-2
+    torch.testing.assert_close(m.predict_members(obs, act), expected, atol=tol, rtol=tol)
 
 
 def test_gaussian_sampling_is_seeded_and_spread_matches_variance():

@@ -71,4 +71,4 @@ def test_report_regenerates():
     summaries = summarize(RESULTS)
     assert {r.parent.name for r in RUNS} <= {s.experiment for s in summaries}
     for s in summaries:
-        assert s.verdict in ("meets", "misses", "incomplete", "(no target)")
+        assert s.verdict in ("meets", "misses", "incomplete", "(no target)", "not comparable")

@@ -31,13 +31,22 @@ class Expectation:
     threshold: float
     """The run meets the expectation when the metric is on the right side of this."""
     higher_is_better: bool = True
+    caveat: str = ""
+    """Why our number cannot be set beside the assignment's (then the verdict says so)."""
 
+
+_REACHER_CAVEAT = (
+    "the assignment's 7-DoF reacher is not available here; mbrl_lib/Reacher7DOF-v0 is a "
+    "model written for this library with reward -10 * fingertip-target distance, so its "
+    "returns are on a different scale (for a baseline, train_return of iteration 0 in "
+    "metrics.csv is the mean return of the random policy that collects the first data)")
 
 EXPECTED = {
     "halfcheetah_0_iter": Expectation("loss < 0.2 by step 500", "loss_at_500", 0.2, higher_is_better=False),
     "obstacles_1_iter": Expectation("eval return > -70", "eval_return", -70.0),
     "obstacles_multi_iter": Expectation("about -25 to -20", "eval_return", -25.0),
-    "reacher_multi_iter": Expectation("about -300 to -250", "eval_return", -300.0),
+    "reacher_multi_iter": Expectation("about -300 to -250", "eval_return", -300.0,
+                                      caveat=_REACHER_CAVEAT),
     "halfcheetah_multi_iter": Expectation("about 250 to 350", "eval_return", 250.0),
     "halfcheetah_cem": Expectation("about 800 or more", "eval_return", 800.0),
     "halfcheetah_mbpo": Expectation("about 700 or more at rollout length 10", "eval_return", 700.0),
@@ -61,6 +70,8 @@ class ExperimentSummary:
         e = self.expectation
         if e is None:
             return "(no target)"
+        if e.caveat:
+            return "not comparable"
         values = self.loss_at_500 if e.metric == "loss_at_500" else self.final
         if not values or any(math.isnan(v) for v in values):
             return "incomplete"
@@ -149,6 +160,10 @@ def write_report(results: str | Path = "results") -> str:
             f"| {s.experiment} | {expected} | {final} | {_mean_spread(s.best)} | "
             f"{', '.join(map(str, s.seeds))} | {s.env_steps} | {wall} | {s.verdict} |"
         )
+    caveats = [(s.experiment, s.expectation.caveat) for s in summaries
+               if s.expectation and s.expectation.caveat]
+    for experiment, caveat in caveats:
+        lines += ["", f"*not comparable* ({experiment}): {caveat}."]
     infos = [json.loads((r / "run_info.json").read_text()) for r in run_dirs(results) if (r / "run_info.json").exists()]
     cpus = sorted({i.get("cpu", "?") for i in infos})
     lines += ["", f"Measured on: {'; '.join(cpus)} (torch threads: "

@@ -53,6 +53,13 @@ EXPERIMENTS: list[Experiment] = [
     Experiment("halfcheetah_mbpo-k0", "halfcheetah_mbpo", ("mbpo_rollout_length=0",)),
     Experiment("halfcheetah_mbpo-k1", "halfcheetah_mbpo", ("mbpo_rollout_length=1",)),
     Experiment("halfcheetah_mbpo-k10", "halfcheetah_mbpo", ("mbpo_rollout_length=10",)),
+    # Does bf16 planning change the returns? Same seeds, same data and model, planning in
+    # float32 vs bfloat16 (the planning issue's question), on obstacles and on the cheetah
+    # (one iteration: random data, one model, MPC evaluation).
+    _variant("obstacles_1_iter", "planning_dtype", "bfloat16"),
+    Experiment("halfcheetah_1_iter", "halfcheetah_multi_iter", ("num_iters=1",)),
+    Experiment("halfcheetah_1_iter-planning_dtype-bfloat16", "halfcheetah_multi_iter",
+               ("num_iters=1", "planning_dtype=bfloat16")),
 ]
 
 

@@ -40,6 +40,11 @@ GeneratorLike = torch.Generator | np.random.Generator | int | None
 _INFERENCE_DTYPES = (torch.float32, torch.bfloat16)
 
 
+def _pad16(n: int) -> int:
+    """n rounded up to a multiple of 16 (64 bytes of float32: one AVX-512 register)."""
+    return -(-n // 16) * 16
+
+
 @dataclass
 class TrainResult:
     """What one :meth:`DynamicsModel.train_steps` call did.
@@ -144,7 +149,8 @@ class DynamicsModel(nn.Module):
     ``optimizer`` (created once here; its state carries over between ``train_steps`` calls,
     the warm start of Algorithm 1), ``config`` (the constructor arguments),
     ``inference_chunk_rows`` (CPU inference handles this many rows per member per pass
-    through all layers, for cache locality; None = automatic, 0 = everything in one pass).
+    through all layers, bounding scratch memory for huge batches; None = automatic (about
+    16 MB of activations per pass), 0 = everything in one pass).
     """
 
     def __init__(
@@ -203,6 +209,7 @@ class DynamicsModel(nn.Module):
         self._cache_key: tuple | None = None
         self._weights_version = 0
         self._cache: dict[str, Any] = {}
+        self._workspaces: dict[tuple, Tensor] = {}
 
     # ------------------------------------------------------------------ properties
     @property
@@ -268,11 +275,20 @@ class DynamicsModel(nn.Module):
     def _inference_weights(self) -> dict[str, Any]:
         """Weights prepared for inference, rebuilt only when something changed.
 
-        Hidden layers: (W, b) in the inference dtype. Output layer: the unnormalization
-        mu_Delta + sigma_Delta * z is folded into it (W_out * sigma, b_out * sigma + mu), kept
-        as float32 bias so the state addition is float32. (Folding the INPUT normalization
-        into the first layer would cost precision through cancellation, so it is applied
-        explicitly.)
+        Hidden layers are stored "augmented", (E, K, M) in the inference dtype with K and M
+        padded to multiples of 16 (shapes the CPU GEMM kernels handle best): the activations
+        carry one extra constant channel, and the row of the weight that reads it holds the
+        bias, so ``x @ W_aug`` is ``x @ W + b`` in ONE plain matmul per layer (a separate
+        bias pass, or baddbmm's broadcast bias, measured 15-25% of the fp32 forward at
+        3 x 1000 rows). The channel enters the first layer as 1; each hidden layer maps it
+        to pre-activation 1, so after the activation f it is f(1), non-zero for every
+        supported activation, and the next layer's bias row is divided by f(1). Padding
+        columns are zero.
+
+        Output layer: the unnormalization mu_Delta + sigma_Delta * z is folded into it
+        (W_out * sigma, b_out * sigma + mu); its bias stays a separate float32 term so the
+        state addition is float32 also in bf16. (Folding the INPUT normalization into the
+        first layer would cost precision through cancellation, so it is applied explicitly.)
         """
         key = self._version_key()
         if key == self._cache_key:
@@ -280,19 +296,35 @@ class DynamicsModel(nn.Module):
         dt = self.inference_dtype
         nz = self.normalizer
         layers = self.ensemble.layers
-        hidden = [(lay.weight.detach().to(dt).contiguous(), lay.bias.detach().to(dt).contiguous())
-                  for lay in layers[:-1]]
+        act_fn = ACTIVATIONS[self.ensemble.activation][0]
+        f_one = float(act_fn(torch.tensor(1.0)))      # value of the bias channel after f
+        hidden = []
+        channel = 1.0                                  # value of the bias channel entering
+        for lay in layers[:-1]:
+            w, b = lay.weight.detach(), lay.bias.detach()          # (E, k, h), (E, 1, h)
+            e_, k, h = w.shape
+            w_aug = torch.zeros(e_, _pad16(k + 1), _pad16(h + 1), dtype=torch.float32, device=w.device)
+            w_aug[:, :k, :h] = w
+            w_aug[:, k, :h] = b[:, 0] / channel      # the bias, read from the channel
+            w_aug[:, k, h] = 1.0 / channel           # carries the channel on (pre-activation 1)
+            hidden.append(w_aug.to(dt))
+            channel = f_one
         out_w = layers[-1].weight.detach()
         out_b = layers[-1].bias.detach()
         d = self.obs_dim
+        k_out = _pad16(out_w.shape[1] + 1)                 # rows: last hidden width, augmented
         scale_d = nz.delta_std + nz.eps                                   # (obs_dim,)
-        w_mean = (out_w[..., :d] * scale_d).to(dt).contiguous()           # (E, h, obs_dim)
+        # (E, K, d_pad): zero columns pad obs_dim to a multiple of 16 as well
+        w_mean = torch.zeros(out_w.shape[0], k_out, _pad16(d), dtype=dt, device=out_w.device)
+        w_mean[:, :out_w.shape[1], :d] = out_w[..., :d] * scale_d
         b_mean = (out_b[..., :d] * scale_d + nz.delta_mean).contiguous()  # (E, 1, obs_dim) fp32
         in_scale, in_shift = nz.input_scale_shift()
         cache: dict[str, Any] = dict(hidden=hidden, w_mean=w_mean, b_mean=b_mean,
                                      in_scale=in_scale, in_shift=in_shift, split={})
         if self.gaussian:
-            cache["w_lv"] = out_w[..., d:].to(dt).contiguous()
+            w_lv = torch.zeros(out_w.shape[0], k_out, d, dtype=dt, device=out_w.device)
+            w_lv[:, :out_w.shape[1]] = out_w[..., d:]
+            cache["w_lv"] = w_lv
             cache["b_lv"] = out_b[..., d:].contiguous()
             cache["min_lv"] = self.ensemble.min_logvar.detach().clone()
             cache["max_lv"] = self.ensemble.max_logvar.detach().clone()
@@ -304,7 +336,7 @@ class DynamicsModel(nn.Module):
         if k not in c["split"]:
             rep = (lambda t: t) if k == 1 else (lambda t: t.repeat_interleave(k, 0))
             c["split"][k] = dict(
-                hidden=[(rep(w), rep(b)) for w, b in c["hidden"]], w_mean=rep(c["w_mean"]),
+                hidden=[rep(w) for w in c["hidden"]], w_mean=rep(c["w_mean"]),
                 **({"w_lv": rep(c["w_lv"]), "b_lv": rep(c["b_lv"])} if self.gaussian else {}),
             )
         return c["split"][k]
@@ -312,17 +344,17 @@ class DynamicsModel(nn.Module):
     def _chunk_rows(self, e: int, n: int, device: torch.device) -> int:
         """Rows per member handled in one pass through all layers (n: no chunking)."""
         rows = self.inference_chunk_rows
-        if rows == 0 or device.type != "cpu":
+        if rows == 0 or n == 0 or device.type != "cpu":
             return n
         if rows is None:
-            # Keep one pass's input+output activations of the widest layer, per thread,
-            # within about 1.5 MB (the L2 cache of one core here is 2 MB): layer after layer
-            # then works from cache instead of from L3/memory.
+            # Bound one pass's activations of the widest layer to about 16 MB: very large
+            # batches (planning with many candidates x particles) then reuse cache-warm
+            # scratch buffers of bounded size instead of streaming 100 MB tensors through
+            # memory. (Smaller chunks measured no faster at N = 1000 rows.)
             width = max((*self.ensemble.hidden_sizes, self.obs_dim + self.act_dim))
-            rows = int(1.5e6 * torch.get_num_threads() / (e * width * 4 * 2))
-            rows = max(256, rows - rows % 64)
-        return max(1, min(n, rows))
-
+            rows = max(512, int(16e6 / (e * width * 4)))
+        chunks = -(-n // max(1, rows))
+        return -(-n // chunks)          # equal chunks
     def _infer(self, obs: Tensor, act: Tensor, sample: bool,
                generator: torch.Generator | None) -> Tensor:
         """Core of the planning step. obs (E, N, obs_dim), act (E, N, act_dim), float32 on
@@ -343,36 +375,86 @@ class DynamicsModel(nn.Module):
         out = torch.empty((e, n, d), device=obs.device, dtype=torch.float32)
         for i in range(0, n, rows):
             j = min(n, i + rows)
-            out[:, i:j] = self._infer_block(c, obs[:, i:j], act[:, i:j],
-                                            None if noise is None else noise[:, i:j])
+            self._infer_block(c, obs[:, i:j], act[:, i:j], None if noise is None else noise[:, i:j],
+                              out=out[:, i:j])
         return out
 
+    def _workspace(self, slot: str, shape: tuple[int, ...], dtype: torch.dtype,
+                   device: torch.device) -> Tensor:
+        """A reusable scratch tensor of ``shape`` for inference intermediates.
+
+        Planning calls predict_members thousands of times with the same shapes; fresh
+        multi-megabyte activations each time cost page faults and memory traffic (measured:
+        up to +40% at E=10 on CPU). One flat buffer per slot is grown as needed and viewed.
+        """
+        need = math.prod(shape)
+        key = (slot, dtype, device)
+        buf = self._workspaces.get(key)
+        if buf is None or buf.numel() < need:
+            # A normal tensor even when called under torch.inference_mode: an inference
+            # tensor could not be updated in place by a later call outside that mode.
+            with torch.inference_mode(False):
+                buf = torch.empty(need, dtype=dtype, device=device)
+            self._workspaces[key] = buf
+        return buf[:need].view(shape)
+
+    def clear_inference_cache(self) -> None:
+        """Free the cached inference weights and scratch buffers (rebuilt on demand)."""
+        self._cache, self._cache_key = {}, None
+        self._workspaces.clear()
+
     def _infer_block(self, c: dict[str, Any], obs: Tensor, act: Tensor,
-                     noise: Tensor | None) -> Tensor:
-        """:meth:`_infer` on one row chunk; noise (E, n, obs_dim) or None (mean)."""
+                     noise: Tensor | None, out: Tensor | None = None) -> Tensor:
+        """:meth:`_infer` on one row chunk; noise (E, n, obs_dim) or None (mean).
+
+        Intermediates live in reusable workspaces; the result is a fresh tensor, or is
+        written into ``out`` (E, n, obs_dim) when given.
+        """
         dt = self.inference_dtype
+        dev = obs.device
         e, n, d = obs.shape
-        k = split_factor(e, n, obs.device)
+        k = split_factor(e, n, dev)
         w = self._split_weights(c, k)
-        x = torch.cat([obs, act], dim=-1)                  # (E, n, in): the only input copy
-        x.mul_(c["in_scale"]).add_(c["in_shift"])          # (x - mu) / (sigma + eps), in place
+        a = act.shape[-1]
+        in_dim = w["hidden"][0].shape[1]               # d + a + 1 (bias channel), padded
+        x = self._workspace("in", (e, n, in_dim), torch.float32, dev)
+        x[..., :d].copy_(obs)
+        x[..., d:d + a].copy_(act)
+        x[..., :d + a].mul_(c["in_scale"]).add_(c["in_shift"])   # (x - mu) / (sigma + eps)
+        x[..., d + a] = 1.0                            # the bias channel
+        x[..., d + a + 1:] = 0.0                       # padding (the buffer is reused)
         if dt != torch.float32:
-            x = x.to(dt)
-        x = x.view(e * k, n // k, x.shape[-1])
+            x = self._workspace("in_lp", (e, n, in_dim), dt, dev).copy_(x)
+        x = x.view(e * k, n // k, in_dim)
         act_ = self._act_inplace
-        for wl, bl in w["hidden"]:
-            x = act_(torch.baddbmm(bl, x, wl))             # one batched matmul per layer
-        nxt = obs + c["b_mean"]                            # s + mu_D + sigma_D * b_out, float32
-        nxt_k = nxt.view(e * k, n // k, d)
-        if dt == torch.float32:
-            nxt_k.baddbmm_(x, w["w_mean"])                 # + sigma_D * (h @ W_out), in place
+        # bf16 ReLU on the int16 view of the same bits: negative bf16 numbers are exactly the
+        # negative int16s, so clamping those to 0 is ReLU, about 4x faster on CPU than
+        # torch's bf16 relu_ (which converts to float and back).
+        int_relu = dt == torch.bfloat16 and self.ensemble.activation == "relu"
+        for i, wl in enumerate(w["hidden"]):
+            h = self._workspace(f"h{i}", (e * k, n // k, wl.shape[-1]), dt, dev)
+            torch.bmm(x, wl, out=h)                    # x @ W + b: one batched matmul per layer
+            if int_relu:
+                h.view(torch.int16).relu_()
+            else:
+                act_(h)
+            x = h
+        if out is None:
+            nxt = torch.add(obs, c["b_mean"])              # s + mu_D + sigma_D * b_out, float32
         else:
-            nxt_k.add_(torch.bmm(x, w["w_mean"]))          # bf16 delta added in float32
+            nxt = torch.add(obs, c["b_mean"], out=self._workspace("nxt", (e, n, d), torch.float32, dev))
+        nxt_k = nxt.view(e * k, n // k, d)
+        wm = w["w_mean"]
+        delta = torch.bmm(x, wm, out=self._workspace("delta", (e * k, n // k, wm.shape[-1]), dt, dev))
+        nxt_k.add_(delta[..., :d])                         # + sigma_D * (h @ W_out), in float32
         if noise is not None:
             raw = torch.bmm(x, w["w_lv"]).float().add_(w["b_lv"]).view(e, n, d)
             logvar = bound_logvar(raw, c["min_lv"], c["max_lv"])
             # normalized-space std exp(logvar / 2), unnormalized by (sigma_D + eps)
             nxt.addcmul_(noise, logvar.mul_(0.5).exp_().mul_(self.normalizer.delta_std + self.normalizer.eps))
+        if out is not None:
+            out.copy_(nxt)
+            return out
         return nxt
 
     def _as_input(self, name: str, x: Any, dim: int) -> Tensor:

@@ -207,13 +207,21 @@ class EnsembleMLP(nn.Module):
             (E, N, out_dim), or ``(mean, logvar)``, both (E, N, out_dim), for the Gaussian head.
         """
         self._check_input(x, shared=False)
+        act = self._activation_fn(x)
         h = x
         last = len(self.layers) - 1
         for i, layer in enumerate(self.layers):
             h = layer(h)  # one baddbmm for all members
             if i < last:
-                h = self._act(h)
+                h = act(h)
         return self._head(h)
+
+    def _activation_fn(self, x: Tensor) -> Callable[[Tensor], Tensor]:
+        # Without autograd the activation can overwrite the fresh matmul output in place
+        # (saves one allocation and one memory pass per layer).
+        grad = torch.is_grad_enabled() and (
+            x.requires_grad or any(p.requires_grad for p in self.parameters()))
+        return self._act if grad else self._act_inplace
 
     def forward_shared(self, x: Tensor) -> Tensor | tuple[Tensor, Tensor]:
         """Every member applied to the same input, without copying the input E times.
@@ -235,12 +243,13 @@ class EnsembleMLP(nn.Module):
         w_side = first.weight.permute(1, 0, 2).reshape(d_in, e * d_out)   # (in, E*h1)
         b_side = first.bias.permute(1, 0, 2).reshape(1, e * d_out)        # (1, E*h1)
         h = torch.addmm(b_side, x, w_side).view(x.shape[0], e, d_out).transpose(0, 1)
+        act = self._activation_fn(x)
         last = len(self.layers) - 1
         for i, layer in enumerate(self.layers):
             if i > 0:
                 h = layer(h)
             if i < last:
-                h = self._act(h)
+                h = act(h)
         return self._head(h)
 
     def logvar_bound_penalty(self) -> Tensor:
