@@ -179,9 +179,23 @@ def test_cli_run_plot_and_resume(tmp_path, capsys):
     info = json.loads((out / "run_info.json").read_text())
     assert info["command"].startswith("mbrl run obstacles_1_iter --out")
     assert info["commands"][1] == f"mbrl run --resume {out}"
-    for key in ("mbrl_lib", "git_commit", "torch", "mujoco", "device", "torch_threads", "wall_seconds"):
+    for key in ("mbrl_lib", "git_commit", "git_dirty", "torch", "mujoco", "device", "torch_threads",
+                "wall_seconds"):
         assert key in info, key
+    assert len(info["code_versions"]) == 2        # the run and its resume
     png = tmp_path / "curves.png"
     assert mbrl(["plot", str(out), str(out), "--output", str(png)]) == 0 and png.stat().st_size > 1000
     assert mbrl(["plot", str(out), "--metric", "model_loss", "--output", str(png)]) == 0
     assert mbrl(["plot", str(tmp_path / "missing"), "--output", str(png)]) == 2
+
+
+def test_run_info_records_the_code_version_of_the_start(tmp_path, monkeypatch):
+    # A run records the commit it STARTED from: commits made while it runs do not count.
+    from mbrl_lib.experiments import run_folder, runner
+
+    monkeypatch.setattr(runner, "code_version", lambda: {"git_commit": "at-start", "git_dirty": True})
+    monkeypatch.setattr(run_folder, "_git_commit", lambda: "at-end")
+    out = tmp_path / "run"
+    assert mbrl(["run", "obstacles_1_iter", "--out", str(out)] + sum((["--set", o] for o in TINY_MPC), [])) == 0
+    info = json.loads((out / "run_info.json").read_text())
+    assert info["git_commit"] == "at-start" and info["git_dirty"] is True

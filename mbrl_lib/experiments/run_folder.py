@@ -183,15 +183,29 @@ def _rmtree(path: Path) -> None:
     shutil.rmtree(path, ignore_errors=True)
 
 
-def _git_commit() -> str | None:
+def _git(*args: str) -> str | None:
     try:
         root = Path(__file__).resolve().parents[2]
-        out = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5
-        )
-        return out.stdout.strip() or None
+        out = subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, timeout=5)
+        return out.stdout if out.returncode == 0 else None
     except (OSError, subprocess.SubprocessError):
         return None
+
+
+def _git_commit() -> str | None:
+    out = _git("rev-parse", "HEAD")
+    return (out.strip() or None) if out is not None else None
+
+
+def code_version() -> dict[str, Any]:
+    """The library's git commit and whether its tracked files differ from it (None: not a checkout).
+
+    Taken when a run STARTS: the code that runs is the code of that moment, whatever is
+    committed by the time the run finishes.
+    """
+    status = _git("status", "--porcelain", "--untracked-files=no", "--", "mbrl_lib")
+    return {"git_commit": _git_commit(),
+            "git_dirty": None if status is None else bool(status.strip())}
 
 
 def _cpu_model() -> str:

@@ -16,7 +16,7 @@ import yaml
 
 from mbrl_lib.experiments.common import check_env_id, resolve_device
 from mbrl_lib.experiments.config import ExperimentConfig, make_config, save_config
-from mbrl_lib.experiments.run_folder import RunFolder
+from mbrl_lib.experiments.run_folder import RunFolder, code_version
 
 
 def default_out_dir(cfg: ExperimentConfig) -> Path:
@@ -53,6 +53,7 @@ def run_experiment(
     folder.create(resume=resume)
     torch.set_num_threads(cfg.num_threads)
     save_config(cfg, folder.config_path)
+    code = code_version()     # of the code that runs now (uncommitted library edits: git_dirty)
     started = time.perf_counter()
     try:
         if cfg.algorithm == "mpc":
@@ -68,8 +69,11 @@ def run_experiment(
     info = folder.read_info()
     commands = info.get("commands", [])
     commands.append(command or " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]))
+    versions = [*info.get("code_versions", []), code]
     folder.write_info(
         {
+            **code,                  # the last invocation's; every invocation's below
+            "code_versions": versions,
             # the first command made the run; later ones resumed it
             "command": commands[0],
             "commands": commands,
