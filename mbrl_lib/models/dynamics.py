@@ -355,6 +355,7 @@ class DynamicsModel(nn.Module):
             rows = max(512, int(16e6 / (e * width * 4)))
         chunks = -(-n // max(1, rows))
         return -(-n // chunks)          # equal chunks
+
     def _infer(self, obs: Tensor, act: Tensor, sample: bool,
                generator: torch.Generator | None) -> Tensor:
         """Core of the planning step. obs (E, N, obs_dim), act (E, N, act_dim), float32 on
@@ -386,6 +387,7 @@ class DynamicsModel(nn.Module):
         Planning calls predict_members thousands of times with the same shapes; fresh
         multi-megabyte activations each time cost page faults and memory traffic (measured:
         up to +40% at E=10 on CPU). One flat buffer per slot is grown as needed and viewed.
+        Because the buffers are shared, one model must not predict from two threads at once.
         """
         need = math.prod(shape)
         key = (slot, dtype, device)
