@@ -140,6 +140,8 @@ class RunFolder:
         return json.loads(self.info_path.read_text()) if self.info_path.exists() else {}
 
     def write_info(self, extra: dict[str, Any]) -> None:
+        """run_info.json: versions and machine, plus ``extra`` (the runner passes the command
+        lines and :func:`code_version` taken when the run started)."""
         import mujoco
         import numpy
 
@@ -147,7 +149,6 @@ class RunFolder:
 
         info = {
             "mbrl_lib": mbrl_lib.__version__,
-            "git_commit": _git_commit(),
             "python": platform.python_version(),
             "torch": torch.__version__,
             "mujoco": mujoco.__version__,
