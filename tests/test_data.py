@@ -66,6 +66,15 @@ def test_collect_whole_episodes_by_steps():
     np.testing.assert_allclose(traj["next_obs"][:-1], traj["obs"][1:])
 
 
+def test_collect_starts_no_surplus_episode_when_envs_finish_together():
+    # 4 envs with fixed 200-step episodes all finish at step 200 and again at 400: a budget of
+    # 1000 steps needs one more episode after the first four, not four more.
+    env = make_vector_env("Pendulum-v1", num_envs=4)
+    result = collect_episodes(env, RandomPolicy(env.single_action_space, seed=0), num_steps=1000, seed=0)
+    assert list(result.episode_lengths) == [200] * 5
+    assert result.transitions["obs"].shape == (1000, 3)
+
+
 def test_collect_by_episodes_and_reset_calls():
     class CountingPolicy(RandomPolicy):
         resets = 0

@@ -324,6 +324,33 @@ def test_inference_path_equals_network_forward_with_nonzero_biases(activation, d
     torch.testing.assert_close(m.predict_members(obs, act), expected, atol=tol, rtol=tol)
 
 
+@pytest.mark.parametrize("gaussian", [False, True])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_component_constant_in_data_never_drifts(dtype, gaussian):
+    # A state component that never changed in the data (a goal coordinate) is predicted as
+    # exactly itself plus its constant change, by every member, sampled or not.
+    d = linear_system(500)
+    d["next_obs"][:, 1] = d["obs"][:, 1] + 0.25                # constant change of component 1
+    m = fitted_model(d, gaussian=gaussian)
+    assert m.normalizer.delta_varies.tolist() == [i != 1 for i in range(OBS)]
+    with torch.no_grad():
+        for layer in m.ensemble.layers:
+            layer.bias.normal_(0.0, 0.5)                   # the network output for it is nonzero
+    m.set_inference_dtype(dtype)
+    obs, act = torch.randn(3, 40, OBS), torch.randn(3, 40, ACT)
+    for sample in (False, True):
+        if sample and not gaussian:
+            continue
+        nxt = m.predict_members(obs, act, sample=sample, generator=torch.Generator().manual_seed(0))
+        torch.testing.assert_close(nxt[..., 1], obs[..., 1] + 0.25, rtol=0, atol=1e-6)
+        assert (nxt[..., 0] - obs[..., 0]).std() > 1e-3         # the others still move
+    # a state dict from before the mask existed loads, as "every component varies"
+    state = {k: v for k, v in m.normalizer.state_dict().items() if k != "delta_varies"}
+    fresh = Normalizer(OBS, ACT)
+    fresh.load_state_dict(state)
+    assert bool(fresh.delta_varies.all())
+
+
 def test_gaussian_sampling_is_seeded_and_spread_matches_variance():
     m = fitted_model(gaussian=True)
     obs, act = torch.randn(3, 4000, OBS), torch.randn(3, 4000, ACT)

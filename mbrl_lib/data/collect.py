@@ -168,18 +168,25 @@ def collect_episodes(
                 steps_done += len(traj["rew"])
                 bar.update(len(traj["rew"]) if num_steps else 1)
                 running[i] = {f: [] for f in FIELDS}
-                # start another episode here only if the budget can still use one
                 if num_episodes is not None:
+                    # start another episode here only if the budget can still use one
                     active[i] = started < num_episodes
                     started += int(active[i])
-                else:
-                    in_progress = sum(len(r["rew"]) for j, r in enumerate(running) if active[j] and j != i)
-                    active[i] = steps_done + in_progress < num_steps
+        if num_steps is not None and done.any():
+            # Every env that ended an episode this step (recording or idle) starts a recorded
+            # one only if the episodes already under way will not fill the budget. An episode
+            # under way is projected at its length so far, and at no less than the time limit
+            # when there is one: it may end sooner, but then an idle env that finishes later
+            # re-enters here, so the budget is always met, while fixed-length episodes
+            # (the reacher, the cheetah) are started exactly as many times as needed.
+            floor = horizon or 1
+            active[done] = False
+            for i in np.flatnonzero(done):
+                projected = sum(max(len(running[j]["rew"]), floor) for j in np.flatnonzero(active))
+                active[i] = steps_done + projected < num_steps
         if done.any() and hasattr(policy, "reset"):
             policy.reset(done)
         obs = next_obs
-        if not active.any() and not budget_met():  # cannot happen, kept as a guard
-            raise RuntimeError("collect_episodes: every environment idles before the budget is met")
     bar.close()
 
     if num_episodes is not None:

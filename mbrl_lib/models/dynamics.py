@@ -313,7 +313,7 @@ class DynamicsModel(nn.Module):
         out_b = layers[-1].bias.detach()
         d = self.obs_dim
         k_out = _pad16(out_w.shape[1] + 1)                 # rows: last hidden width, augmented
-        scale_d = nz.delta_std + nz.eps                                   # (obs_dim,)
+        scale_d = nz.delta_out_scale()                    # (obs_dim,) sigma_D + eps, 0 if constant
         # (E, K, d_pad): zero columns pad obs_dim to a multiple of 16 as well
         w_mean = torch.zeros(out_w.shape[0], k_out, _pad16(d), dtype=dt, device=out_w.device)
         w_mean[:, :out_w.shape[1], :d] = out_w[..., :d] * scale_d
@@ -453,7 +453,7 @@ class DynamicsModel(nn.Module):
             raw = torch.bmm(x, w["w_lv"]).float().add_(w["b_lv"]).view(e, n, d)
             logvar = bound_logvar(raw, c["min_lv"], c["max_lv"])
             # normalized-space std exp(logvar / 2), unnormalized by (sigma_D + eps)
-            nxt.addcmul_(noise, logvar.mul_(0.5).exp_().mul_(self.normalizer.delta_std + self.normalizer.eps))
+            nxt.addcmul_(noise, logvar.mul_(0.5).exp_().mul_(self.normalizer.delta_out_scale()))
         if out is not None:
             out.copy_(nxt)
             return out

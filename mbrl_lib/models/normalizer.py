@@ -48,10 +48,16 @@ class Normalizer(nn.Module):
         min_std: a component whose spread in the data is below this (for instance a state
             component that never changes) gets ``std = 1``: it is then only centred, so a later
             value off the constant gives a moderate input instead of ``(x - mu) / eps``. Its
-            normalized training targets stay exactly zero either way.
+            normalized training targets stay exactly zero either way. A state change that was
+            constant in the data (the goal coordinates in the obstacle and reacher
+            observations never move) is predicted as exactly that constant:
+            :meth:`delta_out_scale` is zero there, so the network's small nonzero output for
+            it cannot make the goal drift over an imagined horizon.
 
     Buffers (all float32, shape ``(dim,)``): ``obs_mean, obs_std, act_mean, act_std,
-    delta_mean, delta_std``; ``fitted`` (bool scalar) says whether :meth:`fit` ran;
+    delta_mean, delta_std``; ``delta_varies`` (bool, ``(obs_dim,)``) is False for the
+    state-change components that were constant in the data; ``fitted`` (bool scalar) says
+    whether :meth:`fit` ran;
     ``count`` (int64 scalar) is the number of transitions of the last fit. Before the first
     fit the statistics are the identity (mean 0, std 1).
     """
@@ -81,6 +87,7 @@ class Normalizer(nn.Module):
         for kind, dim in (("obs", obs_dim), ("act", act_dim), ("delta", obs_dim)):
             self.register_buffer(f"{kind}_mean", torch.zeros(dim))
             self.register_buffer(f"{kind}_std", torch.ones(dim))
+        self.register_buffer("delta_varies", torch.ones(obs_dim, dtype=torch.bool))
         self.register_buffer("fitted", torch.tensor(False))
         self.register_buffer("count", torch.tensor(0, dtype=torch.int64))
 
@@ -114,7 +121,10 @@ class Normalizer(nn.Module):
             mean = x.mean(dim=0)
             std = x.std(dim=0, correction=0)
             # A constant component: centre it but do not blow it up (see class docstring).
-            std = torch.where(std < self.min_std, torch.ones_like(std), std)
+            constant = std < self.min_std
+            std = torch.where(constant, torch.ones_like(std), std)
+            if kind == "delta":
+                self.delta_varies.copy_(~constant)
             getattr(self, f"{kind}_mean").copy_(mean)
             getattr(self, f"{kind}_std").copy_(std)
         self.fitted.fill_(True)
@@ -145,9 +155,23 @@ class Normalizer(nn.Module):
         """Normalize(s' - s), the regression target of eq. (5) of the second text."""
         return self.normalize(delta, "delta")
 
+    def delta_out_scale(self) -> Tensor:
+        """(obs_dim,) factor from a normalized to a real state change: sigma_Delta + eps, and 0
+        for a component that was constant in the data (see ``min_std``)."""
+        return (self.delta_std + self.eps) * self.delta_varies
+
     def unnormalize_delta(self, z: Tensor) -> Tensor:
-        """Unnormalize of eq. (6) of the second text: mu_Delta + (sigma_Delta + eps) * z."""
-        return self.unnormalize(z, "delta")
+        """Unnormalize of eq. (6) of the second text: mu_Delta + (sigma_Delta + eps) * z.
+
+        Components constant in the data come out as their constant mu_Delta, whatever z.
+        """
+        return self.delta_mean + self.delta_out_scale() * z
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # checkpoints written before ``delta_varies`` existed: every component varies,
+        # which is what those runs computed with
+        state_dict.setdefault(prefix + "delta_varies", torch.ones(self.obs_dim, dtype=torch.bool))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def input_scale_shift(self) -> tuple[Tensor, Tensor]:
         """Scale and shift for the network input [obs, act]: x_norm = x * scale + shift.
