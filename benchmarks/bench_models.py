@@ -11,7 +11,6 @@ Shapes are the homework's cheetah model: 21-dim states, 6-dim actions, 2 x 250 h
 from __future__ import annotations
 
 import os
-import platform
 import random
 import statistics
 import time
@@ -21,32 +20,13 @@ import numpy as np
 import torch
 from torch import nn
 
+from mbrl_lib.hardware import cpu_features, cpu_model
 from mbrl_lib.models import DynamicsModel, EnsembleMLP
 
 THREADS = 2
 OBS, ACT, HIDDEN, ROWS, TRAIN_BATCH = 21, 6, 250, 1000, 512
 SMALL_ROWS = 100   # a small batch, where per-call overhead rather than the matmuls decides
 ROUNDS, WARMUP = 30, 3
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
-def cpu_flags() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            flags = next(line for line in f if line.startswith("flags")).split()
-        return " ".join(f for f in ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile") if f in flags)
-    except (OSError, StopIteration):
-        return "?"
 
 
 def interleaved(variants: dict[str, tuple[Callable[[], object], int]],
@@ -97,7 +77,8 @@ def main() -> None:
     torch.set_num_threads(THREADS)
     torch.manual_seed(0)
     load_before = os.getloadavg()
-    print(f"CPU: {cpu_model()} ({os.cpu_count()} logical cores; {cpu_flags()})")
+    flags = " ".join(cpu_features()) or "no AVX2/AVX-512/AMX flags"
+    print(f"CPU: {cpu_model()} ({os.cpu_count()} logical cores; {flags})")
     print(f"torch {torch.__version__}, torch threads: {torch.get_num_threads()} (set explicitly), "
           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset (libgomp default)')}, "
           f"load average before: {load_before[0]:.2f} {load_before[1]:.2f} {load_before[2]:.2f}")

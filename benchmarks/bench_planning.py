@@ -42,6 +42,7 @@ from torch import nn  # noqa: E402
 torch.set_num_threads(THREADS)
 
 from mbrl_lib.envs import get_task  # noqa: E402
+from mbrl_lib.hardware import cpu_features, cpu_model, native_bf16_matmul  # noqa: E402
 from mbrl_lib.models import DynamicsModel  # noqa: E402
 from mbrl_lib.planning import CEM, MPCPolicy, RandomShooting, imagine_returns  # noqa: E402
 
@@ -54,16 +55,6 @@ TARGET_SPEEDUP, TARGET_FRACTION = 5.0, 0.60
 
 
 # ----------------------------------------------------------------------------- machine
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def own_running_threads() -> int:
@@ -263,7 +254,10 @@ def main(argv: list[str] | None = None) -> int:
     max_wait = 0.0 if args.quick else args.max_wait
 
     print("== planning benchmark (half-cheetah config)")
-    print(f"cpu: {cpu_model()} ({os.cpu_count()} logical cpus)")
+    print(f"cpu: {cpu_model()} ({os.cpu_count()} logical cpus; flags: {' '.join(cpu_features()) or 'none'})")
+    if not native_bf16_matmul():
+        print("note: this CPU has neither AMX nor AVX512-BF16, so bf16 matmuls are emulated and "
+              "the bf16 rows below are expected to be slower than fp32")
     print(f"python {platform.python_version()}, torch {torch.__version__}, numpy {np.__version__}, "
           f"torch threads {torch.get_num_threads()} (set explicitly), "
           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset (libgomp default)')}")
@@ -357,7 +351,7 @@ def main(argv: list[str] | None = None) -> int:
     bf16_peak = mm_med["bf16 4096x256x256"]
     print("\nmatmul throughput (median GFLOP/s): " + ", ".join(f"{k}: {v:.0f}" for k, v in mm_med.items()))
 
-    results: dict[str, object] = {"cpu": cpu_model(), "torch": torch.__version__, "threads": THREADS,
+    results: dict[str, object] = {"cpu": cpu_model(), "cpu_features": cpu_features(), "torch": torch.__version__, "threads": THREADS,
                                   "matmul_gflops": mm_med, "rows": []}
     print("\n(medians over the repeats; min in brackets)")
     print("| planner | P | implementation | ms / MPC step | imagined transitions/s | model GFLOP/s in step | speed-up vs straightforward |")

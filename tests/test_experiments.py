@@ -2,6 +2,7 @@
 
 import csv
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -149,10 +150,29 @@ def test_same_seed_same_result(tmp_path):
     assert a[0]["dynamics_loss"] != c[0]["dynamics_loss"]
 
 
-def test_cem_and_bf16_planning_run(tmp_path):
-    rows = run_experiment(tiny(extra=["mpc_strategy=cem", "cem_num_iters=2", "planning_dtype=bfloat16"]),
-                          tmp_path / "run")
+@pytest.mark.parametrize("native", [True, False])
+def test_cem_and_bf16_planning_run(tmp_path, monkeypatch, native):
+    # bf16 planning works with or without hardware bf16; without it the run warns that it
+    # will be slower than float32 (and says what to set instead)
+    import mbrl_lib.experiments.mpc_loop as mpc_loop
+
+    monkeypatch.setattr(mpc_loop, "native_bf16_matmul", lambda device="cpu": native)
+    cfg = tiny(extra=["mpc_strategy=cem", "cem_num_iters=2", "planning_dtype=bfloat16"])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        rows = run_experiment(cfg, tmp_path / "run")
     assert np.isfinite(rows[0]["eval_return"])
+    slow = [w for w in caught if "planning_dtype=float32" in str(w.message)]
+    assert len(slow) == (0 if native else 1)
+
+
+def test_hardware_report_is_consistent():
+    from mbrl_lib.hardware import MATMUL_FLAGS, cpu_features, cpu_model, native_bf16_matmul
+
+    feats = cpu_features()
+    assert set(feats) <= set(MATMUL_FLAGS) and cpu_model()
+    assert native_bf16_matmul() == ("amx_bf16" in feats or "avx512_bf16" in feats)
+    assert native_bf16_matmul("cuda:0")
 
 
 def test_mbpo_loop_runs_and_resumes(tmp_path):

@@ -72,3 +72,7 @@ def test_report_regenerates():
     assert {r.parent.name for r in RUNS} <= {s.experiment for s in summaries}
     for s in summaries:
         assert s.verdict in ("meets", "misses", "incomplete", "(no target)", "not comparable")
+        # a run that planned in bfloat16 says so in the table, even if its folder name does not
+        if "bfloat16" in s.planning_dtypes:
+            assert "bf16" in s.label or "bfloat16" in s.label
+            assert f"| {s.label} |" in text

@@ -12,6 +12,8 @@ experiment); later iterations show what on-policy data adds.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import torch
 from tqdm.auto import tqdm
@@ -28,6 +30,7 @@ from mbrl_lib.experiments.common import (
 )
 from mbrl_lib.experiments.config import ExperimentConfig
 from mbrl_lib.experiments.run_folder import RunFolder
+from mbrl_lib.hardware import cpu_features, native_bf16_matmul
 from mbrl_lib.models import DynamicsModel
 from mbrl_lib.planning import CEM, MPCPolicy, RandomShooting
 
@@ -96,6 +99,12 @@ def build_mpc_policy(cfg: ExperimentConfig, model: DynamicsModel, task, seed: in
 
 def run_mpc(cfg: ExperimentConfig, folder: RunFolder, device: torch.device, resume: bool) -> list[dict]:
     """Run (or resume) Algorithm 1; returns the metrics rows. See the module docstring."""
+    if cfg.planning_dtype == "bfloat16" and not native_bf16_matmul(device.type):
+        warnings.warn(
+            "planning_dtype=bfloat16 on a CPU without AMX or AVX512-BF16 "
+            f"(has: {' '.join(cpu_features()) or 'none of them'}): bf16 matmuls are emulated "
+            "here and planning will be several times slower than in float32. The results "
+            "stay valid; for speed use --set planning_dtype=float32.", stacklevel=2)
     task = get_task(cfg.env_id)
     model = build_model(cfg, task.obs_dim, task.act_dim, device)
     capacity = cfg.initial_batch_size + cfg.batch_size * cfg.num_iters + 10_000

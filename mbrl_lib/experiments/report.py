@@ -64,6 +64,15 @@ class ExperimentSummary:
     wall_seconds: list[float]
     loss_at_500: list[float]
     expectation: Expectation | None
+    planning_dtypes: tuple[str, ...] = ()
+    """The MPC runs' ``planning_dtype`` values (empty for runs that do not plan)."""
+
+    @property
+    def label(self) -> str:
+        """The experiment name, marked when its runs planned in bfloat16 without the name saying so."""
+        if "bfloat16" in self.planning_dtypes and "planning_dtype" not in self.experiment:
+            return f"{self.experiment} (bf16 planning)"
+        return self.experiment
 
     @property
     def verdict(self) -> str:
@@ -124,6 +133,7 @@ def summarize(results: str | Path) -> list[ExperimentSummary]:
     for experiment, runs in sorted(groups.items()):
         cfg = yaml.safe_load((runs[0] / "config.yaml").read_text())
         finals, bests, walls, losses, seeds, steps = [], [], [], [], [], 0
+        dtypes: set[str] = set()
         for run in runs:
             rows = read_metrics(run / "metrics.csv")
             if not rows:
@@ -134,9 +144,12 @@ def summarize(results: str | Path) -> list[ExperimentSummary]:
             walls.append(rows[-1]["wall_seconds"])
             steps = int(rows[-1]["env_steps"])
             losses.append(_loss_at(run, 500))
-            seeds.append(int(yaml.safe_load((run / "config.yaml").read_text())["seed"]))
+            run_cfg = yaml.safe_load((run / "config.yaml").read_text())
+            seeds.append(int(run_cfg["seed"]))
+            if run_cfg.get("algorithm") == "mpc":
+                dtypes.add(str(run_cfg.get("planning_dtype", "float32")))
         out.append(ExperimentSummary(experiment, seeds, finals, bests, steps, walls, losses,
-                                     _expectation(experiment, cfg)))
+                                     _expectation(experiment, cfg), tuple(sorted(dtypes))))
     return out
 
 
@@ -157,15 +170,24 @@ def write_report(results: str | Path = "results") -> str:
             final = "loss at step 500: " + ", ".join(f"{v:.3f}" for v in s.loss_at_500)
         wall = f"{np.mean(s.wall_seconds) / 60:.1f} min" if s.wall_seconds else ""
         lines.append(
-            f"| {s.experiment} | {expected} | {final} | {_mean_spread(s.best)} | "
+            f"| {s.label} | {expected} | {final} | {_mean_spread(s.best)} | "
             f"{', '.join(map(str, s.seeds))} | {s.env_steps} | {wall} | {s.verdict} |"
         )
     caveats = [(s.experiment, s.expectation.caveat) for s in summaries
                if s.expectation and s.expectation.caveat]
     for experiment, caveat in caveats:
         lines += ["", f"*not comparable* ({experiment}): {caveat}."]
+    if any("(bf16 planning)" in s.label for s in summaries):
+        lines += ["", "*bf16 planning*: the MPC planner ran its model forwards in bfloat16 "
+                  "(`--set planning_dtype=bfloat16`). On obstacles_1_iter "
+                  "and halfcheetah_1_iter, same seeds in float32 and bfloat16 are both in the "
+                  "table: compare those rows for the effect on the returns."]
     infos = [json.loads((r / "run_info.json").read_text()) for r in run_dirs(results) if (r / "run_info.json").exists()]
-    cpus = sorted({i.get("cpu", "?") for i in infos})
+    # The model name alone does not tell machines apart (bf16 speed differs 5x between two
+    # "Intel(R) Xeon(R) Processor"s); runs recorded before cpu_features existed say so.
+    cpus = sorted({f"{i.get('cpu', '?')} [" + (" ".join(i["cpu_features"]) if "cpu_features" in i
+                                              else "features not recorded") + "]" for i in infos})
     lines += ["", f"Measured on: {'; '.join(cpus)} (torch threads: "
-              f"{', '.join(sorted({str(i.get('torch_threads')) for i in infos}))})."]
+              f"{', '.join(sorted({str(i.get('torch_threads')) for i in infos}))}). Wall times "
+              "are comparable only between runs on the same machine."]
     return "\n".join(lines) + "\n"

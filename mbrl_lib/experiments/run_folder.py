@@ -27,6 +27,8 @@ from typing import Any
 
 import torch
 
+from mbrl_lib.hardware import cpu_features, cpu_model
+
 METRIC_COLUMNS = [
     "iteration",
     "env_steps",
@@ -153,7 +155,8 @@ class RunFolder:
             "torch": torch.__version__,
             "mujoco": mujoco.__version__,
             "numpy": numpy.__version__,
-            "cpu": _cpu_model(),
+            "cpu": cpu_model(),
+            "cpu_features": cpu_features(),
             "hostname_cores": os.cpu_count(),
             "torch_threads": torch.get_num_threads(),
             "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
@@ -207,16 +210,6 @@ def code_version() -> dict[str, Any]:
     status = _git("status", "--porcelain", "--untracked-files=no", "--", "mbrl_lib")
     return {"git_commit": _git_commit(),
             "git_dirty": None if status is None else bool(status.strip())}
-
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def read_metrics(path: str | Path) -> list[dict[str, float]]:
