@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from mbrl_lib.experiments.config import make_config
-from mbrl_lib.experiments.report import run_dirs, summarize, write_report
+from mbrl_lib.experiments.report import describe, run_dirs, summarize, write_report
 from mbrl_lib.experiments.reproduce import EXPERIMENTS
 from mbrl_lib.experiments.run_folder import METRIC_COLUMNS, read_metrics
 
@@ -76,3 +76,13 @@ def test_report_regenerates():
         if "bfloat16" in s.planning_dtypes:
             assert "bf16" in s.label or "bfloat16" in s.label
             assert f"| {s.label} |" in text
+
+
+def test_every_experiment_gets_a_paragraph_from_its_data():
+    paragraphs = describe(RESULTS)
+    for s in summarize(RESULTS):
+        text = paragraphs[s.experiment]
+        if s.expectation and not s.expectation.caveat:
+            assert f"**{s.verdict}**" in text
+        if s.final and not any(v != v for v in s.final) and len(s.final) == 1:
+            assert f"{s.final[0]:.1f}" in text

@@ -153,6 +153,62 @@ def summarize(results: str | Path) -> list[ExperimentSummary]:
     return out
 
 
+def _curve(runs: list[Path]) -> tuple[np.ndarray, np.ndarray]:
+    """Per iteration: the mean over seeds of the evaluation return, and the mean episode std."""
+    rows = [read_metrics(r / "metrics.csv") for r in runs]
+    n = min(len(r) for r in rows)
+    ret = np.array([[r[i]["eval_return"] for i in range(n)] for r in rows]).mean(axis=0)
+    std = np.array([[r[i].get("eval_return_std", float("nan")) for i in range(n)] for r in rows]).mean(axis=0)
+    return ret, std
+
+
+def describe(results: str | Path = "results") -> dict[str, str]:
+    """A paragraph per experiment, computed from its runs: experiment name -> text.
+
+    It states the final and best evaluation returns, how the curve moved from iteration 0
+    (one model trained on random data only) to the end, whether that change is larger than
+    the spread of the evaluation episodes, and the verdict. Nothing in it is typed in.
+    """
+    groups: dict[str, list[Path]] = {}
+    for run in run_dirs(results):
+        groups.setdefault(run.parent.name, []).append(run)
+    out: dict[str, str] = {}
+    for s in summarize(results):
+        runs = groups[s.experiment]
+        seeds = f"seed{'s' if len(s.seeds) > 1 else ''} {', '.join(map(str, s.seeds))}"
+        if s.expectation and s.expectation.metric == "loss_at_500" or all(math.isnan(v) for v in s.final):
+            text = (f"Training loss at step 500: {', '.join(f'{v:.3f}' for v in s.loss_at_500)} "
+                    f"({seeds}).")
+        else:
+            ret, std = _curve(runs)
+            text = f"Final evaluation return {_mean_spread(s.final)} ({seeds}, {s.env_steps} env steps)"
+            if len(ret) > 1:
+                change = ret[-1] - ret[0]
+                noise = float(np.nanmean(std)) if not np.all(np.isnan(std)) else float("nan")
+                best_it = int(np.nanargmax(ret))
+                if math.isnan(noise):
+                    size = ""
+                elif abs(change) > noise:
+                    size = ", more than the typical spread of one evaluation episode"
+                else:
+                    size = f", within the typical spread of one evaluation episode ({noise:.1f})"
+                text += (f"; from {ret[0]:.1f} at iteration 0 (trained on the random data only) it "
+                         f"{'rose' if change > 0 else 'fell'} by {abs(change):.1f}{size}, with "
+                         f"the best iteration {best_it} at {ret[best_it]:.1f}")
+            text += "."
+        e = s.expectation
+        if e is None:
+            text += " The assignment gives no number for it."
+        elif s.verdict == "not comparable":
+            text += f" The assignment expects {e.text}, but the returns are not on its scale."
+        else:
+            text += f" The assignment expects {e.text}: **{s.verdict}**."
+        if "bfloat16" in s.planning_dtypes:
+            text += " Planned in bfloat16."
+        out[s.experiment] = text
+    return out
+
+
 def write_report(results: str | Path = "results") -> str:
     """A markdown table of every experiment under ``results``."""
     summaries = summarize(results)
