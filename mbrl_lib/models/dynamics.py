@@ -319,7 +319,7 @@ class DynamicsModel(nn.Module):
         w_mean[:, :out_w.shape[1], :d] = out_w[..., :d] * scale_d
         b_mean = (out_b[..., :d] * scale_d + nz.delta_mean).contiguous()  # (E, 1, obs_dim) fp32
         in_scale, in_shift = nz.input_scale_shift()
-        cache: dict[str, Any] = dict(hidden=hidden, w_mean=w_mean, b_mean=b_mean,
+        cache: dict[str, Any] = dict(hidden=hidden, w_mean=w_mean, b_mean=b_mean, scale_d=scale_d,
                                      in_scale=in_scale, in_shift=in_shift, split={})
         if self.gaussian:
             w_lv = torch.zeros(out_w.shape[0], k_out, d, dtype=dt, device=out_w.device)
@@ -453,7 +453,7 @@ class DynamicsModel(nn.Module):
             raw = torch.bmm(x, w["w_lv"]).float().add_(w["b_lv"]).view(e, n, d)
             logvar = bound_logvar(raw, c["min_lv"], c["max_lv"])
             # normalized-space std exp(logvar / 2), unnormalized by (sigma_D + eps)
-            nxt.addcmul_(noise, logvar.mul_(0.5).exp_().mul_(self.normalizer.delta_out_scale()))
+            nxt.addcmul_(noise, logvar.mul_(0.5).exp_().mul_(c["scale_d"]))
         if out is not None:
             out.copy_(nxt)
             return out
