@@ -125,12 +125,17 @@ def _expectation(experiment: str, cfg: dict) -> Expectation | None:
     return EXPECTED.get(experiment)
 
 
-def summarize(results: str | Path) -> list[ExperimentSummary]:
+def _runs_by_experiment(results: str | Path) -> dict[str, list[Path]]:
+    """Finished run folders grouped by experiment (the folder above ``seed<N>``)."""
     groups: dict[str, list[Path]] = {}
     for run in run_dirs(results):
         groups.setdefault(run.parent.name, []).append(run)
+    return groups
+
+
+def summarize(results: str | Path) -> list[ExperimentSummary]:
     out = []
-    for experiment, runs in sorted(groups.items()):
+    for experiment, runs in sorted(_runs_by_experiment(results).items()):
         cfg = yaml.safe_load((runs[0] / "config.yaml").read_text())
         finals, bests, walls, losses, seeds, steps = [], [], [], [], [], 0
         dtypes: set[str] = set()
@@ -169,9 +174,7 @@ def describe(results: str | Path = "results") -> dict[str, str]:
     (one model trained on random data only) to the end, whether that change is larger than
     the spread of the evaluation episodes, and the verdict. Nothing in it is typed in.
     """
-    groups: dict[str, list[Path]] = {}
-    for run in run_dirs(results):
-        groups.setdefault(run.parent.name, []).append(run)
+    groups = _runs_by_experiment(results)
     out: dict[str, str] = {}
     for s in summarize(results):
         runs = groups[s.experiment]
