@@ -705,3 +705,83 @@ def test_obstacles_mpc_with_briefly_trained_model():
     mpc_return = float(np.mean(result.episode_returns))
     assert mpc_return > -70, (mpc_return, random_return)
     assert mpc_return > random_return + 30
+
+
+def test_active_mask_imagines_only_active_rows_and_keeps_their_actions():
+    """Idle episodes cost no imagination, and the active ones plan exactly as without a mask."""
+    obs, objective, _ = _quadratic_setup(5, seed=3)
+    seen: list[int] = []
+
+    def counting(start_obs, seqs):
+        seen.append(start_obs.shape[0])
+        return objective(start_obs, seqs)
+
+    mask = torch.tensor([True, False, True, True, False])
+    for make in (
+        lambda: RandomShooting(64, 3, [-1, -1], [1, 1], seed=4, warm_start=True, objective=counting),
+        lambda: CEM(64, 3, 3, 8, 0.8, [-1, -1], [1, 1], seed=4, warm_start=True, objective=counting),
+    ):
+        full, part = make(), make()
+        for _ in range(3):  # several calls: the warm-start memory must stay aligned too
+            seen.clear()
+            a_full = full.plan(obs)
+            assert set(seen) == {5}
+            seen.clear()
+            a_part = part.plan(obs, active=mask)
+            assert set(seen) == {3}  # the objective never saw the two idle rows
+            torch.testing.assert_close(a_part[mask], a_full[mask], rtol=0, atol=0)
+            assert torch.all(a_part.abs() <= 1.0)  # idle rows still get valid actions
+        seen.clear()
+        idle = make().plan(obs, active=np.zeros(5, bool))
+        assert seen == [] and idle.shape == (5, 2) and torch.all(idle.abs() <= 1.0)
+    rs = RandomShooting(8, 2, [-1, -1], [1, 1], seed=0, objective=objective)
+    with pytest.raises(ValueError, match="active"):
+        rs.plan(obs, active=torch.ones(4, dtype=torch.bool))
+    with pytest.raises(TypeError, match="active"):
+        rs.plan(obs, active=torch.ones(5))
+    with pytest.raises(ValueError, match=r"\(3, 8\)"):
+        rs.plan(obs, lambda o, a: torch.zeros(5, 8), active=mask)
+
+
+def test_mpc_collection_plans_only_recording_envs_with_the_same_episodes():
+    """collect_episodes hands MPC its active mask; the recorded episodes do not change."""
+    from mbrl_lib.data import collect_episodes, make_vector_env
+    from mbrl_lib.envs import get_task
+    from mbrl_lib.models import DynamicsModel
+
+    env_id = "mbrl_lib/Obstacles-v0"
+    task = get_task(env_id)
+    model = DynamicsModel(4, 2, ensemble_size=2, hidden_sizes=(32, 32), seed=0)
+    rows: list[int] = []
+
+    class CountingModel:
+        # forwards the model's interface and records how many episodes each call imagines
+        def __init__(self, inner):
+            self.inner = inner
+
+        def __getattr__(self, name):
+            return getattr(self.inner, name)
+
+        def predict_members(self, obs, act, **kw):
+            rows.append(obs.shape[1])
+            return self.inner.predict_members(obs, act, **kw)
+
+    def run(mask_aware: bool):
+        rows.clear()
+        planner = RandomShooting(50, 4, task.act_low, task.act_high, seed=1)
+        policy = MPCPolicy(CountingModel(model), task, planner, seed=1, chunk_size=None)
+        pi = policy if mask_aware else (lambda obs: policy(obs))
+        env = make_vector_env(env_id, 3)
+        try:
+            out = collect_episodes(env, pi, num_episodes=4, seed=7)
+        finally:
+            env.close()
+        return out, sorted(set(rows))
+
+    with_mask, sizes_mask = run(True)
+    without, sizes_all = run(False)
+    # 3 envs, 4 episodes: once the 4th episode has started, two envs idle until it ends
+    assert sizes_all == [3 * 50]
+    assert min(sizes_mask) < 3 * 50 and max(sizes_mask) == 3 * 50
+    for f in with_mask.transitions:
+        np.testing.assert_array_equal(with_mask.transitions[f], without.transitions[f])

@@ -86,3 +86,24 @@ def test_every_experiment_gets_a_paragraph_from_its_data():
             assert f"**{s.verdict}**" in text
         if s.final and not any(v != v for v in s.final) and len(s.final) == 1:
             assert f"{s.final[0]:.1f}" in text
+
+
+def test_final_evaluations_and_standard_errors_read_the_run_files(tmp_path):
+    from mbrl_lib.experiments.report import eval_standard_errors, final_evaluations
+
+    run = tmp_path / "toy_experiment" / "seed2"
+    run.mkdir(parents=True)
+    (run / "config.yaml").write_text(yaml.safe_dump({"seed": 2, "num_eval_trajectories": 4,
+                                                     "algorithm": "mpc"}))
+    (run / "metrics.csv").write_text("iteration,env_steps,eval_return,eval_return_std,wall_seconds\n"
+                                     "0,100,-50,8,10\n1,200,-30,6,25\n")
+    (run / "run_info.json").write_text(json.dumps({"git_commit": "abc", "cpu_features": ["avx2"]}))
+    assert eval_standard_errors(run).tolist() == [4.0, 3.0]  # std / sqrt(4)
+    final = final_evaluations(tmp_path, "toy_experiment")
+    assert list(final) == [2]
+    f = final[2]
+    assert (f.eval_return, f.episode_std, f.episodes, f.wall_seconds) == (-30.0, 6.0, 4, 25.0)
+    assert f.standard_error == 3.0 and f.git_commit == "abc" and f.cpu_features == ("avx2",)
+    assert final_evaluations(tmp_path, "missing") == {}
+    (run / "run_info.json").write_text(json.dumps({"git_commit": "abc"}))  # an older run
+    assert final_evaluations(tmp_path, "toy_experiment")[2].cpu_features is None

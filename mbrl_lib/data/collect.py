@@ -6,6 +6,7 @@ plans for all of them in one batched tensor program instead of one episode at a 
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -20,6 +21,11 @@ Policy = Callable[[np.ndarray], np.ndarray]
 
 It may also have ``reset(mask)``: called with a boolean mask (n_envs,) of the environments
 whose episodes just ended, so it can forget per-episode state (an MPC warm start, say).
+
+A policy whose call takes an ``active`` keyword is called as ``policy(obs, active=mask)``
+with the (n_envs,) boolean mask of the environments whose steps are recorded. The others
+are idling until the budget is met; their actions are stepped but thrown away, so a costly
+policy (MPC) may skip the work for them and return any valid action.
 """
 
 
@@ -66,6 +72,14 @@ class CollectResult:
     @property
     def num_steps(self) -> int:
         return int(self.episode_lengths.sum())
+
+
+def _takes_active_mask(policy: Policy) -> bool:
+    try:
+        params = inspect.signature(policy).parameters
+    except (TypeError, ValueError):  # builtins and some C callables have no signature
+        return False
+    return "active" in params
 
 
 def make_vector_env(env_id: str, num_envs: int, **env_kwargs) -> gym.vector.VectorEnv:
@@ -141,13 +155,16 @@ def collect_episodes(
     steps_done = 0
     bar = tqdm(total=budget, desc=desc, unit="step" if num_steps else "ep", disable=not progress, leave=False)
 
+    pass_mask = _takes_active_mask(policy)
+
     def budget_met() -> bool:
         if num_episodes is not None:
             return len(finished) >= num_episodes
         return steps_done >= num_steps
 
     while not budget_met():
-        act = np.asarray(policy(obs), dtype=np.float32)
+        act = policy(obs, active=active.copy()) if pass_mask else policy(obs)
+        act = np.asarray(act, dtype=np.float32)
         next_obs, rew, terminated, truncated, info = vec_env.step(act)
         done = terminated | truncated
         real_next = next_obs.copy()

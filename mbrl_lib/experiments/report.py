@@ -158,6 +158,63 @@ def summarize(results: str | Path) -> list[ExperimentSummary]:
     return out
 
 
+def eval_standard_errors(run: str | Path) -> np.ndarray:
+    """(n_iterations,) standard error of each iteration's evaluation mean: std / sqrt(episodes).
+
+    The episode standard deviation is ``eval_return_std`` of metrics.csv and the number of
+    evaluation episodes is ``num_eval_trajectories`` of the run's config.yaml.
+    """
+    run = Path(run)
+    n = yaml.safe_load((run / "config.yaml").read_text())["num_eval_trajectories"]
+    std = np.array([r.get("eval_return_std", float("nan")) for r in read_metrics(run / "metrics.csv")])
+    return std / math.sqrt(n) if n else np.full_like(std, float("nan"))
+
+
+@dataclass(frozen=True)
+class FinalEvaluation:
+    """The last iteration's evaluation of one finished run, with where and how it ran."""
+
+    seed: int
+    eval_return: float
+    """Mean return of the evaluation episodes."""
+    episode_std: float
+    """Standard deviation of the evaluation episodes' returns."""
+    episodes: int
+    """Number of evaluation episodes."""
+    wall_seconds: float
+    git_commit: str
+    cpu_features: tuple[str, ...] | None
+    """The CPU flags recorded in run_info.json (None for runs that predate that record)."""
+
+    @property
+    def standard_error(self) -> float:
+        """Standard error of ``eval_return``: episode std / sqrt(episodes)."""
+        return self.episode_std / math.sqrt(self.episodes) if self.episodes else float("nan")
+
+
+def final_evaluations(results: str | Path, experiment: str) -> dict[int, FinalEvaluation]:
+    """seed -> :class:`FinalEvaluation` of every finished run of ``results/<experiment>/``."""
+    out: dict[int, FinalEvaluation] = {}
+    for run in _runs_by_experiment(results).get(experiment, []):
+        rows = read_metrics(run / "metrics.csv")
+        if not rows:
+            continue
+        cfg = yaml.safe_load((run / "config.yaml").read_text())
+        info = json.loads((run / "run_info.json").read_text())
+        flags = info.get("cpu_features")
+        seed = int(cfg["seed"])
+        out[seed] = FinalEvaluation(
+            seed=seed,
+            eval_return=float(rows[-1]["eval_return"]),
+            episode_std=float(rows[-1].get("eval_return_std", float("nan"))),
+            episodes=int(cfg.get("num_eval_trajectories") or 0),
+            wall_seconds=float(rows[-1]["wall_seconds"]),
+            git_commit=str(info.get("git_commit", "")),
+            cpu_features=None if flags is None else tuple(flags),
+        )
+    return dict(sorted(out.items()))
+
+
 def _curve(runs: list[Path]) -> tuple[np.ndarray, np.ndarray]:
     """Per iteration: the mean over seeds of the evaluation return, and the mean episode std."""
     rows = [read_metrics(r / "metrics.csv") for r in runs]

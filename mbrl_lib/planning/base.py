@@ -219,18 +219,45 @@ class Planner(ABC):
             self._memory_valid = self._memory_valid & ~m
 
     # ------------------------------------------------------------------ API
-    def plan(self, start_obs: Tensor, objective: Objective | None = None) -> Tensor:
+    def plan(
+        self,
+        start_obs: Tensor,
+        objective: Objective | None = None,
+        active: Tensor | np.ndarray | Sequence[bool] | None = None,
+    ) -> Tensor:
         """Best first action for each of P episodes.
 
         Args:
             start_obs: (P, obs_dim) current states (floating point; sets device and dtype).
             objective: scores (P, K, H, act_dim) candidates; defaults to ``self.objective``.
+            active: optional (P,) bool mask of the episodes whose actions matter. The
+                objective is evaluated for those rows only, which saves the model forwards
+                of the others; their actions are still returned (within the bounds) but are
+                meaningless. Candidates are still *sampled* for every row, so the planner's
+                random stream, and hence the actions of the active rows, are the same as
+                with ``active=None``. None: every episode is active.
 
         Returns:
             (P, act_dim) actions within the bounds.
+
+        Example:
+            >>> import torch
+            >>> from mbrl_lib.planning import RandomShooting
+            >>> reward = lambda s, a: -((a[..., 0, :] - 0.5) ** 2).sum(-1)  # (P, K)
+            >>> rs = RandomShooting(200, 1, [-1.0], [1.0], seed=0, objective=reward)
+            >>> obs = torch.zeros(3, 2)
+            >>> full = rs.plan(obs)
+            >>> rs = RandomShooting(200, 1, [-1.0], [1.0], seed=0, objective=reward)
+            >>> part = rs.plan(obs, active=torch.tensor([True, False, True]))
+            >>> bool(torch.equal(full[[0, 2]], part[[0, 2]]))
+            True
         """
         self._check_start_obs(start_obs)
         obj = self._resolve_objective(objective)
+        if active is not None:
+            mask = _active_mask(active, start_obs.shape[0], start_obs.device)
+            if not bool(mask.all()):
+                obj = _masked_objective(obj, mask)
         with torch.inference_mode():
             return self._plan(start_obs, obj)
 
@@ -242,6 +269,45 @@ class Planner(ABC):
             f"{type(self).__name__}(num_sequences={self.num_sequences}, horizon={self.horizon}, "
             f"act_dim={self.act_dim}, warm_start={self.warm_start})"
         )
+
+
+def _active_mask(active: Tensor | np.ndarray | Sequence[bool], P: int, device: torch.device) -> Tensor:
+    """Check and convert an ``active`` argument to a (P,) bool tensor on ``device``."""
+    if isinstance(active, Tensor):
+        mask = active.to(device)
+    else:
+        mask = torch.as_tensor(np.asarray(active), device=device)
+    if mask.dtype != torch.bool:
+        raise TypeError(f"active must be a boolean mask, got dtype {mask.dtype}")
+    if tuple(mask.shape) != (P,):
+        raise ValueError(f"active must have shape ({P},) (one flag per episode), got {tuple(mask.shape)}")
+    return mask
+
+
+def _masked_objective(objective: Objective, mask: Tensor) -> Objective:
+    """The objective evaluated on the rows where ``mask`` (P,) is True; -inf elsewhere.
+
+    An inactive row's candidates all score -inf, so the planners still return an action
+    for it (random shooting its first candidate, CEM an arbitrary refit) without ever
+    imagining it.
+    """
+    rows = mask.nonzero().squeeze(1)
+
+    def masked(start_obs: Tensor, seqs: Tensor) -> Tensor:
+        P, K = seqs.shape[:2]
+        out = torch.full((P, K), -torch.inf, device=seqs.device, dtype=torch.float32)
+        if rows.numel() == 0:
+            return out
+        sub = objective(start_obs[rows], seqs[rows])
+        n = int(rows.numel())
+        if not isinstance(sub, Tensor) or tuple(sub.shape) != (n, K):
+            got = tuple(sub.shape) if isinstance(sub, Tensor) else type(sub).__name__
+            raise ValueError(f"objective must return a (P, K) = ({n}, {K}) tensor, got {got}")
+        out = out.to(sub.dtype)
+        out[rows] = sub
+        return out
+
+    return masked
 
 
 def uniform_std(low: Tensor, high: Tensor) -> Tensor:

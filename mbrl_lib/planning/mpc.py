@@ -116,21 +116,32 @@ class MPCPolicy:
         self.obs_dim = int(model.obs_dim)
         self.act_dim = planner.act_dim
 
-    def plan(self, obs: Tensor) -> Tensor:
-        """Tensor version: obs (P, obs_dim) on ``device`` -> actions (P, act_dim)."""
+    def plan(self, obs: Tensor, active: Tensor | np.ndarray | None = None) -> Tensor:
+        """Tensor version: obs (P, obs_dim) on ``device`` -> actions (P, act_dim).
+
+        ``active`` (P,) bool: imagine only these episodes (see :meth:`Planner.plan`).
+        """
         previous = None
         if self.inference_dtype is not None:
             previous = getattr(self.model, "inference_dtype", None)
             self.model.set_inference_dtype(self.inference_dtype)  # type: ignore[attr-defined]
         try:
             with torch.inference_mode():
-                return self.planner.plan(obs, self.objective)
+                return self.planner.plan(obs, self.objective, active=active)
         finally:
             if previous is not None and previous != self.inference_dtype:
                 self.model.set_inference_dtype(previous)  # type: ignore[attr-defined]
 
-    def __call__(self, obs: np.ndarray | Any) -> np.ndarray:
-        """obs (n_envs, obs_dim) or (obs_dim,) numpy -> float32 actions (n_envs, act_dim) / (act_dim,)."""
+    def __call__(self, obs: np.ndarray | Any, active: np.ndarray | None = None) -> np.ndarray:
+        """obs (n_envs, obs_dim) or (obs_dim,) numpy -> float32 actions (n_envs, act_dim) / (act_dim,).
+
+        ``active`` (n_envs,) bool, optional: the environments whose actions are used.
+        :func:`~mbrl_lib.data.collect_episodes` passes it, so environments that only idle
+        until the others finish cost no imagination; their actions are valid but unplanned.
+        With the default ``expectation`` propagation the active episodes get exactly the
+        actions they would get without the mask (TS1/TS-inf and Gaussian sampling draw
+        their randomness per imagined row, so there the stream changes with the mask).
+        """
         arr = np.asarray(obs)
         single = arr.ndim == 1
         if single:
@@ -143,7 +154,7 @@ class MPCPolicy:
             raise TypeError(f"obs must be numeric, got dtype {arr.dtype}")
         with torch.inference_mode():
             x = torch.as_tensor(arr, dtype=self.dtype, device=self.device)
-            act = self.plan(x)
+            act = self.plan(x, None if active is None or single else active)
             out = act.to(device="cpu", dtype=torch.float32).numpy()
         return out[0] if single else out
 
