@@ -295,15 +295,15 @@ def _masked_objective(objective: Objective, mask: Tensor) -> Objective:
 
     def masked(start_obs: Tensor, seqs: Tensor) -> Tensor:
         P, K = seqs.shape[:2]
-        out = torch.full((P, K), -torch.inf, device=seqs.device, dtype=torch.float32)
-        if rows.numel() == 0:
-            return out
-        sub = objective(start_obs[rows], seqs[rows])
         n = int(rows.numel())
+        if n == 0:
+            return seqs.new_full((P, K), -torch.inf)
+        sub = objective(start_obs[rows], seqs[rows])
+        # checked here, not only by the caller: a (K,) result would broadcast into every row
         if not isinstance(sub, Tensor) or tuple(sub.shape) != (n, K):
             got = tuple(sub.shape) if isinstance(sub, Tensor) else type(sub).__name__
             raise ValueError(f"objective must return a (P, K) = ({n}, {K}) tensor, got {got}")
-        out = out.to(sub.dtype)
+        out = sub.new_full((P, K), -torch.inf)
         out[rows] = sub
         return out
 
