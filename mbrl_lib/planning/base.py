@@ -205,16 +205,7 @@ class Planner(ABC):
             if mask is None:
                 self._memory = self._memory_valid = None
             return
-        if isinstance(mask, Tensor):
-            m = mask.to(self._memory_valid.device)
-        else:
-            m = torch.as_tensor(np.asarray(mask), device=self._memory_valid.device)
-        if m.dtype != torch.bool:
-            raise TypeError(f"mask must be boolean, got dtype {m.dtype}")
-        if tuple(m.shape) != tuple(self._memory_valid.shape):
-            raise ValueError(
-                f"mask must have shape ({self._memory_valid.shape[0]},) (one flag per episode), got {tuple(m.shape)}"
-            )
+        m = _episode_mask("mask", mask, self._memory_valid.shape[0], self._memory_valid.device)
         with torch.inference_mode():
             self._memory_valid = self._memory_valid & ~m
 
@@ -255,7 +246,7 @@ class Planner(ABC):
         self._check_start_obs(start_obs)
         obj = self._resolve_objective(objective)
         if active is not None:
-            mask = _active_mask(active, start_obs.shape[0], start_obs.device)
+            mask = _episode_mask("active", active, start_obs.shape[0], start_obs.device)
             if not bool(mask.all()):
                 obj = _masked_objective(obj, mask)
         with torch.inference_mode():
@@ -271,16 +262,16 @@ class Planner(ABC):
         )
 
 
-def _active_mask(active: Tensor | np.ndarray | Sequence[bool], P: int, device: torch.device) -> Tensor:
-    """Check and convert an ``active`` argument to a (P,) bool tensor on ``device``."""
-    if isinstance(active, Tensor):
-        mask = active.to(device)
+def _episode_mask(name: str, value: Tensor | np.ndarray | Sequence[bool], P: int, device: torch.device) -> Tensor:
+    """Check and convert a per-episode mask argument ``name`` to a (P,) bool tensor on ``device``."""
+    if isinstance(value, Tensor):
+        mask = value.to(device)
     else:
-        mask = torch.as_tensor(np.asarray(active), device=device)
+        mask = torch.as_tensor(np.asarray(value), device=device)
     if mask.dtype != torch.bool:
-        raise TypeError(f"active must be a boolean mask, got dtype {mask.dtype}")
+        raise TypeError(f"{name} must be a boolean mask, got dtype {mask.dtype}")
     if tuple(mask.shape) != (P,):
-        raise ValueError(f"active must have shape ({P},) (one flag per episode), got {tuple(mask.shape)}")
+        raise ValueError(f"{name} must have shape ({P},) (one flag per episode), got {tuple(mask.shape)}")
     return mask
 
 
