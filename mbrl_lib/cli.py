@@ -1,10 +1,10 @@
 """The ``mbrl`` command line.
 
-    mbrl run CONFIG [--seed N] [--out DIR] [--set key=value ...]   run an experiment
-    mbrl run [CONFIG] --resume DIR                                  continue an interrupted run
+    mbrl run CONFIG [--seed N] [--out DIR] [--set key=value ...] [--hours H]   run an experiment
+    mbrl run [CONFIG] --resume DIR [--hours H]                      continue an interrupted run
     mbrl plot DIR [DIR ...] [--metric eval_return] [--output FILE]  learning curves of run folders
     mbrl report RESULTS_DIR [--output FILE]                         results table vs expectations
-    mbrl reproduce [--only NAME] [--seeds 1,2,3] [--dry-run]        every full-scale run into results/
+    mbrl reproduce [--only NAME] [--seeds 1,2,3] [--hours H] [--dry-run]   every full-scale run into results/
     mbrl configs                                                    list the shipped configs
 
 CONFIG is a YAML path or the name of a shipped config (``mbrl configs`` lists them).
@@ -30,6 +30,10 @@ def _parser() -> argparse.ArgumentParser:
                      help="override config keys (--set a=1 b=2, or --set repeated)")
     run.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
     run.add_argument("--no-progress", action="store_true", help="print one line per iteration instead of bars")
+    run.add_argument("--hours", type=_hours, default=None, metavar="H",
+                     help="time budget: stop at the last iteration boundary that fits, resumable")
+    run.add_argument("--discard-checkpoint-when-done", action="store_true",
+                     help="remove the checkpoints once the last iteration is done (logs stay)")
 
     plot = sub.add_parser("plot", help="draw learning curves of one or more run folders")
     plot.add_argument("dirs", nargs="+", help="run folders")
@@ -48,10 +52,22 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("--seeds", default="1", help="comma-separated seeds (default 1)")
     rep.add_argument("--set", dest="overrides", action="extend", nargs="+", default=[], metavar="KEY=VALUE",
                      help="extra overrides for every run (e.g. num_threads=1)")
+    rep.add_argument("--hours", type=_hours, default=None, metavar="H",
+                     help="time budget for the whole queue: each run stops at an iteration boundary")
     rep.add_argument("--dry-run", action="store_true", help="print the commands and their state only")
 
     sub.add_parser("configs", help="list the shipped configs")
     return p
+
+
+def _hours(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--hours must be a number of hours, got {text!r}") from None
+    if not (0 < value < float("inf")):
+        raise argparse.ArgumentTypeError(f"--hours must be positive and finite, got {text!r}")
+    return value
 
 
 def _run(args) -> int:
@@ -67,7 +83,8 @@ def _run(args) -> int:
             raise FileNotFoundError(f"--resume {args.resume}: no config.yaml there; is it a run folder?")
         # without CONFIG the folder's own resolved config is used
         cfg = load_config(args.config or stored, overrides, seed=args.seed)
-        rows = run_experiment(cfg, args.resume, resume=True, command=args.command_line)
+        rows = run_experiment(cfg, args.resume, resume=True, command=args.command_line, hours=args.hours,
+                              discard_checkpoint_when_done=args.discard_checkpoint_when_done)
         out = args.resume
     else:
         if args.config is None:
@@ -76,7 +93,8 @@ def _run(args) -> int:
             raise SystemExit("mbrl run: give a CONFIG (a shipped name or a YAML path); "
                              f"'mbrl configs' lists them{hint}")
         cfg = load_config(args.config, overrides, seed=args.seed)
-        rows = run_experiment(cfg, args.out, command=args.command_line)
+        rows = run_experiment(cfg, args.out, command=args.command_line, hours=args.hours,
+                              discard_checkpoint_when_done=args.discard_checkpoint_when_done)
         from mbrl_lib.experiments.runner import default_out_dir
 
         out = args.out or default_out_dir(cfg)
@@ -137,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
             from mbrl_lib.experiments.reproduce import reproduce
 
             seeds = tuple(int(x) for x in args.seeds.split(","))
-            return reproduce(args.results, args.only, seeds, args.dry_run, tuple(args.overrides))
+            return reproduce(args.results, args.only, seeds, args.dry_run, tuple(args.overrides), args.hours)
         if args.command == "configs":
             from mbrl_lib.experiments.config import shipped_configs
 

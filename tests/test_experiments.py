@@ -92,8 +92,9 @@ def test_unknown_env_id_stops_before_any_work(tmp_path):
 def test_mpc_run_folder_contents(tmp_path):
     rows = run_experiment(tiny(extra=["num_iters=2"]), tmp_path / "run")
     run = tmp_path / "run"
-    for name in ["config.yaml", "metrics.csv", "model_loss.csv", "run_info.json", "checkpoint/state.pt",
-                 "checkpoint/buffer.npz", "plots/eval_return.png", "plots/model_loss.png"]:
+    for name in ["config.yaml", "metrics.csv", "model_loss.csv", "run_info.json", "checkpoints/000001/state.pt",
+                 "checkpoints/000001/buffer.npz", "checkpoints/000001/MANIFEST.json",
+                 "checkpoints/000000/state.pt", "plots/eval_return.png", "plots/model_loss.png"]:
         assert (run / name).exists(), name
     assert list((run / "tb").glob("events.out.tfevents*"))
     metrics = read_metrics(run / "metrics.csv")

@@ -8,9 +8,14 @@ import pytest
 import yaml
 
 from mbrl_lib.experiments.config import make_config
-from mbrl_lib.experiments.report import describe, run_dirs, summarize, write_report
+from mbrl_lib.experiments.report import describe, run_dirs, summarize, unfinished_runs, write_report
 from mbrl_lib.experiments.reproduce import EXPERIMENTS
-from mbrl_lib.experiments.run_folder import METRIC_COLUMNS, read_metrics
+from mbrl_lib.experiments.run_folder import (
+    METRIC_COLUMNS,
+    RunFolder,
+    read_metrics,
+    verify_checkpoint,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results"
@@ -59,10 +64,28 @@ def test_run_folder_is_complete(run):
 def test_committed_folders_hold_small_files_only():
     total = 0
     for path in RESULTS.rglob("*"):
-        if path.is_file() and "checkpoint" not in path.parts:
+        if path.is_file() and "checkpoints" not in path.parts:
             assert path.stat().st_size < 1_000_000, f"{path} is too big to commit"
             total += path.stat().st_size
     assert total < 20_000_000
+
+
+UNFINISHED = [r for r, _, _ in unfinished_runs(RESULTS)]
+
+
+@pytest.mark.parametrize("run", UNFINISHED, ids=[f"{r.parent.name}/{r.name}" for r in UNFINISHED])
+def test_an_unfinished_committed_run_can_be_continued(run):
+    # what the next `mbrl reproduce` resumes from: one verified checkpoint of at most ~25 MB
+    folder = RunFolder(run)
+    ckpts = folder.checkpoint_folders()
+    assert len(ckpts) == 1, f"{run}: commit exactly one checkpoint, found {[c.name for c in ckpts]}"
+    assert verify_checkpoint(ckpts[0]) is None
+    size = sum(p.stat().st_size for p in ckpts[0].iterdir())
+    assert size < 26_000_000, f"{run}: checkpoint of {size / 1e6:.1f} MB"
+    rows = read_metrics(run / "metrics.csv")
+    assert int(ckpts[0].name) == len(rows) - 1, "metrics.csv and the checkpoint disagree"
+    info = json.loads((run / "run_info.json").read_text())
+    assert info["segments"] and all(s["stopped"] in ("budget", "finished") for s in info["segments"])
 
 
 def test_report_regenerates():
@@ -94,7 +117,7 @@ def test_final_evaluations_and_standard_errors_read_the_run_files(tmp_path):
     run = tmp_path / "toy_experiment" / "seed2"
     run.mkdir(parents=True)
     (run / "config.yaml").write_text(yaml.safe_dump({"seed": 2, "num_eval_trajectories": 4,
-                                                     "algorithm": "mpc"}))
+                                                     "algorithm": "mpc", "num_iters": 2}))
     (run / "metrics.csv").write_text("iteration,env_steps,eval_return,eval_return_std,wall_seconds\n"
                                      "0,100,-50,8,10\n1,200,-30,6,25\n")
     (run / "run_info.json").write_text(json.dumps({"git_commit": "abc", "cpu_features": ["avx2"]}))

@@ -60,6 +60,15 @@ class EvalResult:
     std: float
     mean_len: float
     returns: np.ndarray
+    seconds: float = float("nan")
+
+    @property
+    def min(self) -> float:
+        return float(self.returns.min()) if len(self.returns) else float("nan")
+
+    @property
+    def max(self) -> float:
+        return float(self.returns.max()) if len(self.returns) else float("nan")
 
 
 def evaluate(cfg: ExperimentConfig, policy, iteration: int, progress: bool) -> EvalResult:
@@ -67,6 +76,7 @@ def evaluate(cfg: ExperimentConfig, policy, iteration: int, progress: bool) -> E
     n = cfg.num_eval_trajectories
     if n == 0:
         return EvalResult(float("nan"), float("nan"), float("nan"), np.zeros(0))
+    started = time.perf_counter()
     env = make_env(cfg, min(cfg.num_envs, n))
     try:
         res = collect_episodes(
@@ -77,7 +87,7 @@ def evaluate(cfg: ExperimentConfig, policy, iteration: int, progress: bool) -> E
         env.close()
     return EvalResult(
         float(res.episode_returns.mean()), float(res.episode_returns.std()),
-        float(res.episode_lengths.mean()), res.episode_returns,
+        float(res.episode_lengths.mean()), res.episode_returns, time.perf_counter() - started,
     )
 
 

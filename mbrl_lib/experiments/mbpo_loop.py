@@ -25,6 +25,7 @@ from mbrl_lib.agents.mbpo import ModelReplayBuffer, branch_rollouts, mixed_batch
 from mbrl_lib.agents.sac import SACAgent, SACConfig
 from mbrl_lib.data import RandomPolicy, ReplayBuffer, collect_episodes
 from mbrl_lib.envs import get_task
+from mbrl_lib.experiments.budget import Budget
 from mbrl_lib.experiments.common import (
     Stopwatch,
     evaluate,
@@ -35,7 +36,7 @@ from mbrl_lib.experiments.common import (
 )
 from mbrl_lib.experiments.config import ExperimentConfig
 from mbrl_lib.experiments.mpc_loop import build_model, fit_dynamics
-from mbrl_lib.experiments.run_folder import RunFolder
+from mbrl_lib.experiments.run_folder import Checkpoint, RunFolder
 
 ROLLOUT_CHUNK = 100
 """SAC updates whose model rollouts are branched together in one batch."""
@@ -69,7 +70,8 @@ class _StochasticActor:
         return self.agent.act(obs, deterministic=self.deterministic)
 
 
-def run_mbpo(cfg: ExperimentConfig, folder: RunFolder, device: torch.device, resume: bool) -> list[dict]:
+def run_mbpo(cfg: ExperimentConfig, folder: RunFolder, device: torch.device,
+             checkpoint: Checkpoint | None = None, budget: Budget | None = None) -> list[dict]:
     """Run (or resume) MBPO / Dyna / SAC as the module docstring says; returns the metrics rows."""
     task = get_task(cfg.env_id)
     k = cfg.mbpo_rollout_length
@@ -81,23 +83,27 @@ def run_mbpo(cfg: ExperimentConfig, folder: RunFolder, device: torch.device, res
     rows: list[dict] = []
     losses: list[tuple[int, int, float]] = []
     start_iter, env_steps, wall = 0, 0, 0.0
-    if resume:
-        state = folder.load_checkpoint()
+    if checkpoint is not None:
+        state = checkpoint.state
         agent.load_state_dict(state["agent"])
         if model is not None:
             model.load_state_dict(state["model"])
             model.load_optimizer_state_dict(state["optimizer"])
             imagined.add(state["model_buffer"])
-        real = ReplayBuffer.load(folder.buffer_path("buffer"))
+        real = ReplayBuffer.load(checkpoint.file("buffer.npz"))
         rows, losses = state["rows"], state["losses"]
         start_iter, env_steps, wall = state["iteration"] + 1, state["env_steps"], state["wall_seconds"]
         if start_iter >= cfg.num_iters:
             print(f"{folder.root}: all {cfg.num_iters} iterations are done already")
             return rows
+        folder.catch_up_tensorboard(rows)
+    budget = budget or Budget()
     clock = Stopwatch(wall)
     outer = tqdm(range(start_iter, cfg.num_iters), desc=cfg.name, unit="iter", disable=not cfg.progress,
                  initial=start_iter, total=cfg.num_iters)
     for it in outer:
+        if not budget.allows(cfg, it, rows):
+            break
         iter_clock = Stopwatch()
         # -- 1. real data: random first, then the current (stochastic) SAC actor
         env = make_env(cfg, cfg.num_envs)
@@ -139,7 +145,8 @@ def run_mbpo(cfg: ExperimentConfig, folder: RunFolder, device: torch.device, res
         ev = evaluate(cfg, _StochasticActor(agent, deterministic=True), it, cfg.progress)
         row = metrics_row(
             iteration=it, env_steps=env_steps, dynamics_loss=dyn_loss, eval_return=ev.mean,
-            eval_return_std=ev.std, eval_ep_len=ev.mean_len,
+            eval_return_std=ev.std, eval_return_min=ev.min, eval_return_max=ev.max,
+            eval_ep_len=ev.mean_len,
             train_return=float(res.episode_returns.mean()), buffer_size=len(real),
             iter_seconds=iter_clock.total, wall_seconds=clock.total,
             model_buffer_size=0 if imagined is None else len(imagined),

@@ -20,6 +20,7 @@ from tqdm.auto import tqdm
 
 from mbrl_lib.data import RandomPolicy, ReplayBuffer, collect_episodes
 from mbrl_lib.envs import get_task
+from mbrl_lib.experiments.budget import Budget
 from mbrl_lib.experiments.common import (
     Stopwatch,
     evaluate,
@@ -29,7 +30,7 @@ from mbrl_lib.experiments.common import (
     torch_generator,
 )
 from mbrl_lib.experiments.config import ExperimentConfig
-from mbrl_lib.experiments.run_folder import RunFolder
+from mbrl_lib.experiments.run_folder import Checkpoint, RunFolder
 from mbrl_lib.hardware import cpu_features, native_bf16_matmul
 from mbrl_lib.models import DynamicsModel
 from mbrl_lib.planning import CEM, MPCPolicy, RandomShooting
@@ -97,7 +98,8 @@ def build_mpc_policy(cfg: ExperimentConfig, model: DynamicsModel, task, seed: in
     )
 
 
-def run_mpc(cfg: ExperimentConfig, folder: RunFolder, device: torch.device, resume: bool) -> list[dict]:
+def run_mpc(cfg: ExperimentConfig, folder: RunFolder, device: torch.device,
+             checkpoint: Checkpoint | None = None, budget: Budget | None = None) -> list[dict]:
     """Run (or resume) Algorithm 1; returns the metrics rows. See the module docstring."""
     if cfg.planning_dtype == "bfloat16" and not native_bf16_matmul(device.type):
         warnings.warn(
@@ -112,20 +114,24 @@ def run_mpc(cfg: ExperimentConfig, folder: RunFolder, device: torch.device, resu
     rows: list[dict] = []
     losses: list[tuple[int, int, float]] = []
     start_iter, env_steps, wall = 0, 0, 0.0
-    if resume:
-        state = folder.load_checkpoint()
+    if checkpoint is not None:
+        state = checkpoint.state
         model.load_state_dict(state["model"])
         model.load_optimizer_state_dict(state["optimizer"])
-        buffer = ReplayBuffer.load(folder.buffer_path("buffer"))
+        buffer = ReplayBuffer.load(checkpoint.file("buffer.npz"))
         rows, losses = state["rows"], state["losses"]
         start_iter, env_steps, wall = state["iteration"] + 1, state["env_steps"], state["wall_seconds"]
         if start_iter >= cfg.num_iters:
             print(f"{folder.root}: all {cfg.num_iters} iterations are done already")
             return rows
+        folder.catch_up_tensorboard(rows)
+    budget = budget or Budget()
     clock = Stopwatch(wall)
     outer = tqdm(range(start_iter, cfg.num_iters), desc=cfg.name, unit="iter", disable=not cfg.progress,
                  initial=start_iter, total=cfg.num_iters)
     for it in outer:
+        if not budget.allows(cfg, it, rows):
+            break
         iter_clock = Stopwatch()
         # -- 1. data: random steps first, then steps of the current MPC policy (aggregation)
         env = make_env(cfg, cfg.num_envs)
@@ -147,14 +153,17 @@ def run_mpc(cfg: ExperimentConfig, folder: RunFolder, device: torch.device, resu
                 train_return = float(res.episode_returns.mean())
         finally:
             env.close()
+        collect_seconds = iter_clock.total
         # -- 2. fit the normalizer on the whole buffer, then train (warm start from last iteration)
         dyn_loss = fit_dynamics(cfg, model, buffer, it, losses)
         # -- 3. evaluate MPC with the new model on fresh episodes
         ev = evaluate(cfg, build_mpc_policy(cfg, model, task, stream_seed(cfg.seed, it, "eval")), it, cfg.progress)
         row = metrics_row(
             iteration=it, env_steps=env_steps, dynamics_loss=dyn_loss, eval_return=ev.mean,
-            eval_return_std=ev.std, eval_ep_len=ev.mean_len, train_return=train_return,
+            eval_return_std=ev.std, eval_return_min=ev.min, eval_return_max=ev.max,
+            eval_ep_len=ev.mean_len, train_return=train_return,
             buffer_size=len(buffer), iter_seconds=iter_clock.total, wall_seconds=clock.total,
+            collect_seconds=collect_seconds, eval_seconds=ev.seconds,
         )
         rows.append(row)
         # -- 4. checkpoint first (the resume point), then the human-readable logs

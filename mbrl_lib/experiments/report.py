@@ -98,14 +98,33 @@ def _mean_spread(values: list[float]) -> str:
     return f"{np.mean(values):.1f} +- {np.std(values):.1f}"
 
 
-def run_dirs(results: str | Path) -> list[Path]:
-    """Every finished run folder under ``results``.
+def _progress(run: Path) -> tuple[int, int]:
+    """(iterations in metrics.csv, iterations the run's config asks for)."""
+    cfg = yaml.safe_load((run / "config.yaml").read_text()) if (run / "config.yaml").exists() else {}
+    rows = read_metrics(run / "metrics.csv") if (run / "metrics.csv").exists() else []
+    return len(rows), int(cfg.get("num_iters", 0) or 0)
 
-    A run writes run_info.json when its last iteration is done, so a run still going on (or
-    interrupted) in this checkout is left out.
-    """
-    return sorted(p.parent for p in Path(results).glob("*/seed*/metrics.csv")
-                  if (p.parent / "run_info.json").exists())
+
+def run_dirs(results: str | Path) -> list[Path]:
+    """Every finished run folder under ``results``: its metrics.csv has all the iterations its
+    config.yaml asks for. A run still going on, or stopped by a time budget, is left out
+    (:func:`unfinished_runs` lists those)."""
+    out = []
+    for p in sorted(Path(results).glob("*/seed*/metrics.csv")):
+        done, wanted = _progress(p.parent)
+        if wanted and done >= wanted:
+            out.append(p.parent)
+    return out
+
+
+def unfinished_runs(results: str | Path) -> list[tuple[Path, int, int]]:
+    """(run folder, iterations done, iterations asked for) of every run that has not finished."""
+    out = []
+    for cfg_path in sorted(Path(results).glob("*/seed*/config.yaml")):
+        done, wanted = _progress(cfg_path.parent)
+        if done < wanted:
+            out.append((cfg_path.parent, done, wanted))
+    return out
 
 
 def _loss_at(run: Path, step: int) -> float:

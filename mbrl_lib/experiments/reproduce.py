@@ -5,6 +5,11 @@ that is missing starts, one that was interrupted resumes from its checkpoint, on
 finished is skipped. ``--only PATTERN`` restricts to experiment names containing PATTERN;
 ``--dry-run`` prints the commands. Runs are sequential on purpose: two torch jobs side by side
 on a small machine slow each other down far more than twice.
+
+``--hours H`` is a budget for the whole queue: each run gets what is left of it and stops at
+the last iteration boundary that fits, keeping one verified checkpoint in its folder. Commit
+that folder and the next ``mbrl reproduce``, from any clone on any machine, continues it. A
+run that finishes drops its checkpoints, so that results/ keeps only logs of finished runs.
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ from __future__ import annotations
 import fnmatch
 import shlex
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -63,6 +69,10 @@ EXPERIMENTS: list[Experiment] = [
 ]
 
 
+RESUMABLE_KEYS = ("num_threads", "device", "progress")
+"""Config keys that may differ between the segments of one run (they do not change results)."""
+
+
 def command(exp: Experiment, seed: int, results: Path) -> list[str]:
     out = results / exp.label / f"seed{seed}"
     args = ["mbrl", "run", exp.config, "--seed", str(seed), "--out", str(out), "--no-progress"]
@@ -73,36 +83,59 @@ def command(exp: Experiment, seed: int, results: Path) -> list[str]:
 
 def status(out: Path, num_iters: int) -> str:
     """``missing``, ``partial`` (resumable) or ``done``."""
-    from mbrl_lib.experiments.run_folder import read_metrics
+    from mbrl_lib.experiments.run_folder import RunFolder, read_metrics
 
-    if not (out / "checkpoint" / "state.pt").exists() and not (out / "metrics.csv").exists():
+    if not RunFolder(out).holds_run():
         return "missing"
     rows = read_metrics(out / "metrics.csv") if (out / "metrics.csv").exists() else []
     return "done" if len(rows) >= num_iters else "partial"
 
 
 def reproduce(results: str | Path = "results", only: str | None = None, seeds=(1,), dry_run: bool = False,
-              extra: tuple[str, ...] = ()) -> int:
+              extra: tuple[str, ...] = (), hours: float | None = None) -> int:
+    """Run (or resume, or skip) every chosen experiment and seed; returns an exit code."""
     from mbrl_lib.cli import main as mbrl_main
     from mbrl_lib.experiments.config import load_config
 
     results = Path(results)
+    deadline = None if hours is None else time.monotonic() + hours * 3600
     chosen = [e for e in EXPERIMENTS if only is None or fnmatch.fnmatch(e.label, f"*{only}*")]
     if not chosen:
         raise ValueError(f"--only {only!r} matches none of {[e.label for e in EXPERIMENTS]}")
-    for exp in chosen:
-        cfg = load_config(exp.config, list(exp.overrides) + list(extra))
-        for seed in seeds:
-            out = results / exp.label / f"seed{seed}"
-            state = status(out, cfg.num_iters)
-            args = command(exp, seed, results) + sum((["--set", o] for o in extra), [])
-            if state == "partial":
-                args = ["mbrl", "run", "--resume", str(out), "--no-progress"]
-            print(f"[{state:7s}] {shlex.join(args)}", flush=True)
-            if dry_run or state == "done":
-                continue
-            rc = mbrl_main(args[1:])
-            if rc != 0:
-                print(f"{exp.label} seed {seed} failed (exit {rc}); stopping", file=sys.stderr)
-                return rc
+    queue = [(exp, load_config(exp.config, list(exp.overrides) + list(extra)), seed)
+             for exp in chosen for seed in seeds]
+    for n, (exp, cfg, seed) in enumerate(queue):
+        out = results / exp.label / f"seed{seed}"
+        state = status(out, cfg.num_iters)
+        args = command(exp, seed, results) + sum((["--set", o] for o in extra), [])
+        if state == "partial":   # only the settings a resume may change carry over
+            args = ["mbrl", "run", "--resume", str(out), "--no-progress"] + sum(
+                (["--set", o] for o in extra if o.split("=")[0] in RESUMABLE_KEYS), [])
+        print(f"[{state:7s}] {shlex.join(args)}", flush=True)
+        if dry_run or state == "done":
+            continue
+        args.append("--discard-checkpoint-when-done")
+        if deadline is not None:
+            left = (deadline - time.monotonic()) / 3600
+            if left <= 0:
+                _left_over(queue[n:], results)
+                return 0
+            args += ["--hours", f"{left:.4f}"]
+        rc = mbrl_main(args[1:])
+        if rc != 0:
+            print(f"{exp.label} seed {seed} failed (exit {rc}); stopping", file=sys.stderr)
+            return rc
+        if status(out, cfg.num_iters) != "done":     # the budget ran out inside this run
+            _left_over(queue[n:], results)
+            return 0
     return 0
+
+
+def _left_over(queue, results: Path) -> None:
+    """Say what the budget left undone and how to go on."""
+    print("the time budget is spent; not finished:", file=sys.stderr)
+    for exp, cfg, seed in queue:
+        out = results / exp.label / f"seed{seed}"
+        print(f"  {exp.label} seed {seed}: {status(out, cfg.num_iters)}", file=sys.stderr)
+    print("commit the run folders (an unfinished one keeps its newest checkpoint) and run "
+          "mbrl reproduce again to continue", file=sys.stderr)

@@ -3,25 +3,35 @@
 Layout of ``<out>/``::
 
     config.yaml          every field of the config actually used
-    run_info.json        command line, versions, device, threads, git commit, wall time
+    run_info.json        written at the start and after every iteration: the original command,
+                         every resume, and per segment (one invocation of ``mbrl run``) the code
+                         version, machine, threads, start, end and iterations done
     metrics.csv          one row per finished iteration
     model_loss.csv       dynamics training loss per gradient step (iteration, step, loss)
     tb/                  TensorBoard events (``tensorboard --logdir <out>/tb``)
-    checkpoint/          state after the last finished iteration (resume point)
+    checkpoints/000007/  state after iteration 7: state.pt, buffer.npz and MANIFEST.json
+                         (size and SHA-256 of each file); the one before is kept as a fallback
     plots/               PNG learning curves, redrawn after every iteration
 
-A checkpoint is written atomically after each iteration, so an interrupted run loses at most
-the iteration in progress; ``metrics.csv`` is rewritten from the checkpoint on resume.
+A checkpoint is written into a hidden temporary folder, every file fsynced, then published by
+one atomic rename to its numbered name. A folder with a numbered name is therefore complete,
+and its manifest tells whether its bytes are still the ones written: resume loads the newest
+checkpoint whose files match their checksums, says which file is damaged when one does not,
+and falls back to the one before. An interrupted run loses at most the iteration in progress.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import os
 import platform
+import shutil
 import subprocess
+import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -42,13 +52,41 @@ METRIC_COLUMNS = [
     "wall_seconds",
 ]
 
+EVAL_STAT_COLUMNS = ["eval_return_min", "eval_return_max"]
+"""Recorded since the reproduction of the first assignment's statistics (older runs lack them)."""
+
+RUN_FILES = ("config.yaml", "metrics.csv", "run_info.json")
+"""Any of these in a folder means it holds a run that a new run must not write over."""
+
+MANIFEST = "MANIFEST.json"
+KEEP_CHECKPOINTS = 2
+"""The newest checkpoint and the one before it (the fallback if the newest is damaged)."""
+
+
+class CheckpointError(RuntimeError):
+    """No checkpoint of a run folder could be loaded (each damaged file is named)."""
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """A verified checkpoint: its folder, the iteration it ends and the loaded ``state.pt``."""
+
+    path: Path
+    iteration: int
+    state: dict[str, Any]
+
+    def file(self, name: str) -> Path:
+        """A file stored beside ``state.pt`` (``buffer.npz`` for the replay buffer)."""
+        return self.path / name
+
 
 class RunFolder:
     """Paths and writers of one run."""
 
     def __init__(self, root: str | Path) -> None:
         self.root = Path(root)
-        self.checkpoint_dir = self.root / "checkpoint"
+        self.checkpoints_dir = self.root / "checkpoints"
+        self.legacy_checkpoint_dir = self.root / "checkpoint"   # written before versioned checkpoints
         self.plots_dir = self.root / "plots"
         self.metrics_path = self.root / "metrics.csv"
         self.loss_path = self.root / "model_loss.csv"
@@ -56,23 +94,26 @@ class RunFolder:
         self.info_path = self.root / "run_info.json"
         self._tb = None
 
+    def holds_run(self) -> bool:
+        return any((self.root / name).exists() for name in RUN_FILES)
+
     def create(self, resume: bool) -> None:
-        """Make the folder; refuse to overwrite a finished or started run unless resuming."""
-        if not resume and self.checkpoint_dir.exists():
+        """Make the folder; a new run never writes into a folder that holds one."""
+        if not resume and self.holds_run():
+            found = [name for name in RUN_FILES if (self.root / name).exists()]
             raise FileExistsError(
-                f"{self.root} already holds a run; resume it with --resume {self.root} "
-                f"or choose another --out"
+                f"{self.root} already holds a run ({', '.join(found)}): continue it with "
+                f"--resume {self.root}, or give a fresh folder with --out"
             )
-        if resume and not (self.checkpoint_dir / "state.pt").exists():
-            raise FileNotFoundError(
-                f"--resume {self.root}: no checkpoint there (expected {self.checkpoint_dir / 'state.pt'})"
-            )
+        if resume and not self.config_path.exists():
+            raise FileNotFoundError(f"--resume {self.root}: no config.yaml there; is it a run folder?")
         for d in (self.root, self.plots_dir):
             d.mkdir(parents=True, exist_ok=True)
 
     # ----------------------------------------------------------------- metrics
     def write_metrics(self, rows: list[dict[str, Any]]) -> None:
-        columns = METRIC_COLUMNS + sorted({k for r in rows for k in r} - set(METRIC_COLUMNS))
+        first = METRIC_COLUMNS + EVAL_STAT_COLUMNS
+        columns = first + sorted({k for r in rows for k in r} - set(first))
         _atomic_write_csv(self.metrics_path, columns, rows)
 
     def write_losses(self, losses: list[tuple[int, int, float]]) -> None:
@@ -108,61 +149,233 @@ class RunFolder:
         """Checkpoint first (the resume point), then the human-readable logs and plots."""
         from mbrl_lib.experiments.plots import save_run_plots
 
-        self.save_checkpoint(state, buffers)
+        self.save_checkpoint(int(state["iteration"]), state, buffers)
         self.write_metrics(rows)
         self.write_losses(losses)
         self.log_scalars(rows[-1])
+        self.update_info(iterations_done=len(rows), tb_logged_iteration=int(rows[-1]["iteration"]))
         save_run_plots(self.root)
 
+    def catch_up_tensorboard(self, rows: list[dict[str, Any]]) -> None:
+        """On resume: log the iterations a kill kept from reaching TensorBoard."""
+        logged = self.read_info().get("tb_logged_iteration", -1)
+        for row in rows:
+            if int(row["iteration"]) > logged:
+                self.log_scalars(row)
+
     # ------------------------------------------------------------- checkpoints
-    def save_checkpoint(self, state: dict[str, Any], buffers: dict[str, Any]) -> None:
-        """Write ``state`` (torch-serialisable) and the replay buffers, then swap them in atomically."""
-        tmp = self.root / "checkpoint.tmp"
-        if tmp.exists():
-            _rmtree(tmp)
-        tmp.mkdir(parents=True)
+    def save_checkpoint(self, iteration: int, state: dict[str, Any], buffers: dict[str, Any]) -> Path:
+        """Write ``state`` and the replay buffers as checkpoint ``iteration`` and publish it.
+
+        Files go to a hidden temporary folder and are fsynced with their checksums; one rename
+        publishes the folder; only then are checkpoints older than the previous one deleted.
+        """
+        self.checkpoints_dir.mkdir(parents=True, exist_ok=True)
+        final = self.checkpoints_dir / f"{iteration:06d}"
+        tmp = self.checkpoints_dir / f".tmp-{iteration:06d}"
+        for stale in (tmp, final):        # leftovers of a write that a kill interrupted
+            if stale.exists():
+                shutil.rmtree(stale)
+        tmp.mkdir()
         for name, buf in buffers.items():
             buf.save(tmp / f"{name}.npz")
         torch.save(state, tmp / "state.pt")
-        old = self.root / "checkpoint.old"
-        if self.checkpoint_dir.exists():
-            self.checkpoint_dir.rename(old)
-        tmp.rename(self.checkpoint_dir)
-        if old.exists():
-            _rmtree(old)
+        files = sorted(p.name for p in tmp.iterdir())
+        for name in files:
+            _fsync_file(tmp / name)
+        manifest = {"iteration": iteration,
+                    "files": {name: {"bytes": (tmp / name).stat().st_size, "sha256": _sha256(tmp / name)}
+                              for name in files}}
+        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+        _fsync_file(tmp / MANIFEST)
+        _fsync_dir(tmp)
+        os.rename(tmp, final)             # the one atomic step that publishes it
+        _fsync_dir(self.checkpoints_dir)
+        problem = verify_checkpoint(final)
+        if problem:
+            raise CheckpointError(f"the checkpoint just written is damaged: {problem}")
+        self._prune(KEEP_CHECKPOINTS)
+        if self.legacy_checkpoint_dir.exists():
+            shutil.rmtree(self.legacy_checkpoint_dir)
+        return final
 
-    def load_checkpoint(self) -> dict[str, Any]:
-        return torch.load(self.checkpoint_dir / "state.pt", weights_only=False)
+    def checkpoint_folders(self) -> list[Path]:
+        """Published checkpoint folders, newest first."""
+        if not self.checkpoints_dir.exists():
+            return []
+        found = [p for p in self.checkpoints_dir.iterdir() if p.is_dir() and p.name.isdigit()]
+        return sorted(found, key=lambda p: int(p.name), reverse=True)
 
-    def buffer_path(self, name: str) -> Path:
-        return self.checkpoint_dir / f"{name}.npz"
+    def has_checkpoint(self) -> bool:
+        return bool(self.checkpoint_folders()) or (self.legacy_checkpoint_dir / "state.pt").exists()
+
+    def load_checkpoint(self) -> Checkpoint | None:
+        """The newest checkpoint whose files match their manifest; None if the run has none.
+
+        A damaged checkpoint is reported on stderr (which file, what is wrong) and the one
+        before it is tried; :class:`CheckpointError` if every one is damaged.
+        """
+        problems = []
+        for folder in self.checkpoint_folders():
+            problem = verify_checkpoint(folder)
+            if problem is None:
+                try:
+                    state = torch.load(folder / "state.pt", weights_only=False)
+                except Exception as err:  # noqa: BLE001 - any unreadable pickle is a damaged file
+                    problem = f"{folder / 'state.pt'}: cannot be read ({type(err).__name__}: {err})"
+                else:
+                    if problems:
+                        print(f"resuming from the previous checkpoint {folder}", file=sys.stderr)
+                    return Checkpoint(folder, int(folder.name), state)
+            print(f"damaged checkpoint: {problem}", file=sys.stderr)
+            problems.append(problem)
+        legacy = self.legacy_checkpoint_dir / "state.pt"
+        if legacy.exists():       # unversioned checkpoint of an older mbrl_lib: no checksums
+            try:
+                state = torch.load(legacy, weights_only=False)
+            except Exception as err:  # noqa: BLE001
+                problems.append(f"{legacy}: cannot be read ({type(err).__name__}: {err})")
+            else:
+                return Checkpoint(self.legacy_checkpoint_dir, int(state["iteration"]), state)
+        if problems:
+            raise CheckpointError(f"{self.root}: no undamaged checkpoint to resume from ("
+                                  + "; ".join(problems) + ")")
+        return None
+
+    def _prune(self, keep: int) -> None:
+        for folder in self.checkpoint_folders()[keep:]:
+            shutil.rmtree(folder)
+        for stale in self.checkpoints_dir.glob(".tmp-*"):
+            shutil.rmtree(stale)
+
+    def keep_only_latest_checkpoint(self) -> None:
+        """Before committing an unfinished run: only the newest (verified) checkpoint stays."""
+        if self.checkpoint_folders():
+            self._prune(1)
+
+    def discard_checkpoints(self) -> None:
+        """A finished run needs no resume point (its logs, config and plots stay)."""
+        for path in (self.checkpoints_dir, self.legacy_checkpoint_dir):
+            if path.exists():
+                shutil.rmtree(path)
 
     # ---------------------------------------------------------------- run info
     def read_info(self) -> dict[str, Any]:
         return json.loads(self.info_path.read_text()) if self.info_path.exists() else {}
 
-    def write_info(self, extra: dict[str, Any]) -> None:
-        """run_info.json: versions and machine, plus ``extra`` (the runner passes the command
-        lines and :func:`code_version` taken when the run started)."""
+    def start_segment(self, command: str, code: dict[str, Any], device: str, config_sha256: str,
+                      start_iteration: int, budget_hours: float | None) -> None:
+        """Record, before any work, that an invocation of the run starts (or resumes) here."""
         import mujoco
         import numpy
 
         import mbrl_lib
 
-        info = {
-            "mbrl_lib": mbrl_lib.__version__,
-            "python": platform.python_version(),
-            "torch": torch.__version__,
-            "mujoco": mujoco.__version__,
-            "numpy": numpy.__version__,
-            "cpu": cpu_model(),
-            "cpu_features": cpu_features(),
-            "hostname_cores": os.cpu_count(),
-            "torch_threads": torch.get_num_threads(),
-            "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        info = self.read_info()
+        segment = {
+            "command": command, **code, "cpu": cpu_model(), "cpu_features": cpu_features(),
+            "host": platform.node(), "torch_threads": torch.get_num_threads(), "device": device,
+            "started": _now(), "ended": None, "start_iteration": start_iteration,
+            "iterations_done": start_iteration, "budget_hours": budget_hours, "stopped": "running",
         }
-        info.update(extra)
-        self.info_path.write_text(json.dumps(info, indent=2) + "\n")
+        segments = [*info.get("segments", []), segment]
+        commands = [*info.get("commands", []), command]
+        info.update({
+            "mbrl_lib": mbrl_lib.__version__, "python": platform.python_version(),
+            "torch": torch.__version__, "mujoco": mujoco.__version__, "numpy": numpy.__version__,
+            "cpu": cpu_model(), "cpu_features": cpu_features(), "hostname_cores": os.cpu_count(),
+            "torch_threads": torch.get_num_threads(), "device": device,
+            **code,                          # the newest segment's; every segment's below
+            "code_versions": [*info.get("code_versions", []), code],
+            "command": commands[0],          # the first command made the run; later ones resumed it
+            "commands": commands,
+            "config_sha256": info.get("config_sha256", config_sha256),
+            "segments": segments,
+            "machines": sorted({_machine(s) for s in segments}),
+        })
+        info.setdefault("iterations_done", start_iteration)
+        self._write_info(info)
+
+    def update_info(self, **values: Any) -> None:
+        """Merge ``values`` into run_info.json and mark the current segment's progress."""
+        info = self.read_info()
+        info.update(values)
+        if info.get("segments"):
+            seg = info["segments"][-1]
+            seg["ended"] = _now()
+            if "iterations_done" in values:
+                seg["iterations_done"] = values["iterations_done"]
+        self._write_info(info)
+
+    def end_segment(self, stopped: str, wall_seconds: float | None, invocation_seconds: float) -> None:
+        """``stopped``: finished, budget, interrupted or error."""
+        info = self.read_info()
+        if info.get("segments"):
+            info["segments"][-1].update(ended=_now(), stopped=stopped,
+                                        seconds=round(invocation_seconds, 1))
+        info.update(this_invocation_seconds=round(invocation_seconds, 1), written=_now())
+        if wall_seconds is not None:
+            info["wall_seconds"] = round(wall_seconds, 1)
+        self._write_info(info)
+
+    def _write_info(self, info: dict[str, Any]) -> None:
+        info["written"] = _now()
+        tmp = self.info_path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(info, indent=2) + "\n")
+        os.replace(tmp, self.info_path)
+
+
+def verify_checkpoint(folder: Path) -> str | None:
+    """None when every file of the checkpoint folder matches its manifest, else what is wrong."""
+    manifest_path = folder / MANIFEST
+    try:
+        manifest = json.loads(manifest_path.read_text())
+        files = manifest["files"]
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        return f"{manifest_path}: missing or unreadable ({type(err).__name__})"
+    for name, expected in files.items():
+        path = folder / name
+        if not path.exists():
+            return f"{path}: missing"
+        size = path.stat().st_size
+        if size != expected["bytes"]:
+            return f"{path}: {size} bytes, the manifest says {expected['bytes']} (truncated?)"
+        if _sha256(path) != expected["sha256"]:
+            return f"{path}: its SHA-256 differs from the manifest's (the bytes were changed)"
+    return None
+
+
+def config_digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _machine(segment: dict[str, Any]) -> str:
+    return f"{segment.get('cpu', '?')} [{' '.join(segment.get('cpu_features') or [])}] on {segment.get('host', '?')}"
+
+
+def _now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%S%z")
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _fsync_file(path: Path) -> None:
+    with path.open("rb+") as f:
+        os.fsync(f.fileno())
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def _atomic_write_csv(path: Path, columns: list[str], rows: list[dict[str, Any]]) -> None:
@@ -179,12 +392,6 @@ def _fmt(value: Any) -> Any:
     if isinstance(value, float):
         return f"{value:.6g}"
     return value
-
-
-def _rmtree(path: Path) -> None:
-    import shutil
-
-    shutil.rmtree(path, ignore_errors=True)
 
 
 def _git(*args: str) -> str | None:
@@ -210,6 +417,15 @@ def code_version() -> dict[str, Any]:
     status = _git("status", "--porcelain", "--untracked-files=no", "--", "mbrl_lib")
     return {"git_commit": _git_commit(),
             "git_dirty": None if status is None else bool(status.strip())}
+
+
+def changed_since(commit: str | None, paths: tuple[str, ...]) -> list[str] | None:
+    """Files under ``paths`` (relative to the repository) that differ between ``commit`` and
+    the checked-out tree; None when that cannot be told (no git, or an unknown commit)."""
+    if not commit:
+        return None
+    out = _git("diff", "--name-only", commit, "--", *paths)
+    return None if out is None else [line for line in out.splitlines() if line.strip()]
 
 
 def read_metrics(path: str | Path) -> list[dict[str, float]]:

@@ -3,6 +3,10 @@
 Example (the smallest shipped experiment, a few minutes on 2 CPU cores):
     >>> from mbrl_lib.experiments import load_config, run_experiment
     >>> rows = run_experiment(load_config("halfcheetah_0_iter"), "runs/cheetah0")  # doctest: +SKIP
+
+A run can be given a time budget (``hours``): it then stops at the last iteration boundary
+that fits, with a complete checkpoint, and ``mbrl run --resume <folder>`` continues it, on this
+machine or on another one from a committed copy of the folder.
 """
 
 from __future__ import annotations
@@ -14,9 +18,10 @@ from pathlib import Path
 import torch
 import yaml
 
+from mbrl_lib.experiments.budget import Budget
 from mbrl_lib.experiments.common import check_env_id, resolve_device
-from mbrl_lib.experiments.config import ExperimentConfig, make_config, save_config
-from mbrl_lib.experiments.run_folder import RunFolder, code_version
+from mbrl_lib.experiments.config import ConfigError, ExperimentConfig, make_config, save_config
+from mbrl_lib.experiments.run_folder import RunFolder, code_version, config_digest
 
 
 def default_out_dir(cfg: ExperimentConfig) -> Path:
@@ -25,26 +30,38 @@ def default_out_dir(cfg: ExperimentConfig) -> Path:
 
 def run_experiment(
     cfg: ExperimentConfig, out: str | Path | None = None, resume: bool = False,
-    command: str | None = None,
+    command: str | None = None, hours: float | None = None, discard_checkpoint_when_done: bool = False,
 ) -> list[dict]:
     """Run ``cfg`` into the folder ``out`` (default ``runs/<name>/seed<seed>``); returns metrics rows.
 
     With ``resume`` the run continues after the last checkpointed iteration of ``out``; the
     config stored there is used, and a different ``cfg`` is refused (resuming must not change
     the experiment half-way). ``command`` is recorded in run_info.json (the CLI passes its
-    own command line; by default the Python process's).
+    own command line; by default the Python process's). ``hours``: stop at the last iteration
+    boundary that fits this budget (fewer rows than ``num_iters`` are returned then).
+    ``discard_checkpoint_when_done``: remove the checkpoints once the last iteration is done
+    (``mbrl reproduce`` does, so that finished runs in results/ carry logs only).
     """
+    if hours is not None and not (hours > 0 and hours < float("inf")):
+        raise ConfigError(f"hours must be a positive number, got {hours!r}")
     cfg.validate()
     out = Path(out) if out is not None else default_out_dir(cfg)
     folder = RunFolder(out)
     if resume:
         if not folder.config_path.exists():
             raise FileNotFoundError(f"--resume {out}: no config.yaml there; is it a run folder?")
+        stored_digest = folder.read_info().get("config_sha256")
+        if stored_digest and stored_digest != config_digest(folder.config_path):
+            raise ConfigError(
+                f"--resume {out}: config.yaml was edited after the run started (its SHA-256 differs "
+                "from the one in run_info.json); a run keeps its config to the end: restore the "
+                "file, or start a new run in a fresh folder")
         stored = make_config(yaml.safe_load(folder.config_path.read_text()))
         differs = {k: (v, getattr(cfg, k)) for k, v in stored.to_dict().items()
                    if getattr(cfg, k) != v and k not in ("progress", "num_threads", "device")}
         if differs:
-            raise ValueError(f"--resume {out}: the config differs from the stored one in {differs}")
+            raise ConfigError(f"--resume {out}: the config differs from the stored one in {differs}; "
+                              "a run keeps its config to the end: start a new run in a fresh folder")
         stored.progress, stored.num_threads, stored.device = cfg.progress, cfg.num_threads, cfg.device
         cfg = stored
     # every check that can fail runs before any data is collected
@@ -52,35 +69,49 @@ def run_experiment(
     device = resolve_device(cfg.device)
     folder.create(resume=resume)
     torch.set_num_threads(cfg.num_threads)
-    save_config(cfg, folder.config_path)
+    if not resume:
+        save_config(cfg, folder.config_path)
+    checkpoint = folder.load_checkpoint() if resume else None
+    if resume and checkpoint is None and folder.metrics_path.exists():
+        from mbrl_lib.experiments.run_folder import read_metrics
+
+        done = read_metrics(folder.metrics_path)
+        if len(done) >= cfg.num_iters:
+            print(f"{out}: all {cfg.num_iters} iterations are done already")
+            return done
+        raise FileNotFoundError(f"--resume {out}: metrics.csv has {len(done)} iterations but no "
+                                "checkpoint is left to continue from; start a new run in a fresh folder")
+    if resume and checkpoint is None:
+        print(f"{out}: no checkpoint yet (the run stopped inside its first iteration): "
+              "starting it from iteration 0", file=sys.stderr)
     code = code_version()     # of the code that runs now (uncommitted library edits: git_dirty)
+    folder.start_segment(
+        command or " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]), code, str(device),
+        config_digest(folder.config_path), 0 if checkpoint is None else checkpoint.iteration + 1, hours)
+    budget = Budget(hours)
     started = time.perf_counter()
+    stopped, rows = "error", []
     try:
         if cfg.algorithm == "mpc":
             from mbrl_lib.experiments.mpc_loop import run_mpc
 
-            rows = run_mpc(cfg, folder, device, resume)
+            rows = run_mpc(cfg, folder, device, checkpoint, budget)
         else:
             from mbrl_lib.experiments.mbpo_loop import run_mbpo
 
-            rows = run_mbpo(cfg, folder, device, resume)
+            rows = run_mbpo(cfg, folder, device, checkpoint, budget)
+        stopped = "finished" if len(rows) >= cfg.num_iters else "budget"
+    except KeyboardInterrupt:
+        stopped = "interrupted"
+        raise
     finally:
         folder.close()
-    info = folder.read_info()
-    commands = info.get("commands", [])
-    commands.append(command or " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]))
-    versions = [*info.get("code_versions", []), code]
-    folder.write_info(
-        {
-            **code,                  # the last invocation's; every invocation's below
-            "code_versions": versions,
-            # the first command made the run; later ones resumed it
-            "command": commands[0],
-            "commands": commands,
-            "device": str(device),
-            "this_invocation_seconds": round(time.perf_counter() - started, 1),
-            "wall_seconds": round(rows[-1]["wall_seconds"], 1) if rows else None,
-            "iterations_done": len(rows),
-        }
-    )
+        folder.end_segment(stopped, rows[-1]["wall_seconds"] if rows else None,
+                           time.perf_counter() - started)
+    if stopped == "budget":
+        folder.keep_only_latest_checkpoint()
+        print(f"{out}: stopped after iteration {len(rows) - 1} of {cfg.num_iters}: {budget.reason}. "
+              f"Continue with: mbrl run --resume {out} [--hours H]", file=sys.stderr)
+    elif discard_checkpoint_when_done:
+        folder.discard_checkpoints()
     return rows

@@ -1,0 +1,188 @@
+"""Run folders that lose nothing: time budgets, verified checkpoints, refusals, provenance."""
+
+import json
+
+import pytest
+import yaml
+
+from mbrl_lib.experiments import budget as budget_module
+from mbrl_lib.experiments import load_config, reproduce, run_experiment
+from mbrl_lib.experiments.budget import estimate_iteration_seconds
+from mbrl_lib.experiments.run_folder import CheckpointError, RunFolder, read_metrics
+
+TINY = [
+    "initial_batch_size=200", "batch_size=40", "num_agent_train_steps_per_iter=5", "hidden_size=16",
+    "mpc_num_action_sequences=32", "mpc_horizon=3", "num_eval_trajectories=2", "ep_len=20",
+    "num_envs=2", "progress=false", "num_threads=1", "train_batch_size=32",
+]
+KEYS = ("env_steps", "dynamics_loss", "eval_return", "eval_return_min", "eval_return_max", "buffer_size")
+
+
+def tiny(iters=3):
+    return load_config("obstacles_1_iter", TINY + [f"num_iters={iters}"])
+
+
+def same_metrics(a, b):
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        for key in KEYS:
+            assert x[key] == pytest.approx(y[key], rel=1e-6, abs=1e-7), key
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    out = tmp_path_factory.mktemp("full") / "run"
+    return read_metrics_after(run_experiment(tiny(), out), out)
+
+
+def read_metrics_after(rows, out):
+    assert len(rows) == len(read_metrics(out / "metrics.csv"))
+    return read_metrics(out / "metrics.csv")
+
+
+def stop_after(monkeypatch, n_rows):
+    """Make the budget refuse the iteration after ``n_rows`` finished ones (a 1 h budget)."""
+    real = budget_module.estimate_iteration_seconds
+    monkeypatch.setattr(budget_module, "estimate_iteration_seconds",
+                        lambda cfg, rows: 2 * 3600.0 if len(rows) >= n_rows else real(cfg, rows))
+
+
+def test_budget_stops_at_an_iteration_boundary_and_resume_gives_the_same_run(tmp_path, monkeypatch, capsys,
+                                                                             uninterrupted):
+    out = tmp_path / "run"
+    stop_after(monkeypatch, 1)
+    rows = run_experiment(tiny(), out, hours=1.0)
+    assert len(rows) == 1
+    err = capsys.readouterr().err
+    assert "stopped after iteration 0 of 3" in err and f"mbrl run --resume {out}" in err
+    assert [p.name for p in RunFolder(out).checkpoint_folders()] == ["000000"]
+    info = json.loads((out / "run_info.json").read_text())
+    assert info["segments"][0]["stopped"] == "budget" and info["segments"][0]["iterations_done"] == 1
+    monkeypatch.undo()
+    run_experiment(tiny(), out, resume=True, command="mbrl run --resume X")
+    same_metrics(read_metrics(out / "metrics.csv"), uninterrupted)
+    info = json.loads((out / "run_info.json").read_text())
+    assert [s["stopped"] for s in info["segments"]] == ["budget", "finished"]
+    assert [s["start_iteration"] for s in info["segments"]] == [0, 1]
+    assert info["commands"][1] == "mbrl run --resume X" and info["iterations_done"] == 3
+    for seg in info["segments"]:
+        for key in ("git_commit", "git_dirty", "cpu", "cpu_features", "torch_threads", "started", "ended"):
+            assert key in seg, key
+
+
+def test_estimate_after_a_random_data_iteration_counts_the_planned_collection():
+    cfg = tiny()
+    rows = [{"iteration": 0, "iter_seconds": 10.0, "eval_seconds": 8.0, "eval_ep_len": 20.0}]
+    # 8 s for 2 x 20 planned evaluation steps -> 40 planned collection steps cost 8 s more
+    assert estimate_iteration_seconds(cfg, rows) == pytest.approx(18.0)
+    assert estimate_iteration_seconds(cfg, rows + [{"iteration": 1, "iter_seconds": 21.0}]) == 21.0
+    assert estimate_iteration_seconds(cfg, []) == 0.0
+
+
+def test_run_info_is_written_at_the_start(tmp_path, monkeypatch):
+    from mbrl_lib.experiments import mpc_loop
+
+    def boom(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(mpc_loop, "evaluate", boom)
+    with pytest.raises(KeyboardInterrupt):
+        run_experiment(tiny(), tmp_path / "run", command="mbrl run first")
+    info = json.loads((tmp_path / "run" / "run_info.json").read_text())
+    assert info["command"] == "mbrl run first" and info["segments"][0]["stopped"] == "interrupted"
+    assert info["config_sha256"]
+    monkeypatch.undo()
+    # no checkpoint yet: resume starts from iteration 0 and keeps the original command
+    rows = run_experiment(tiny(), tmp_path / "run", resume=True, command="mbrl run again")
+    info = json.loads((tmp_path / "run" / "run_info.json").read_text())
+    assert len(rows) == 3 and info["command"] == "mbrl run first"
+    assert info["commands"] == ["mbrl run first", "mbrl run again"]
+
+
+def test_a_damaged_checkpoint_is_named_and_the_previous_one_is_used(tmp_path, capsys, uninterrupted):
+    out = tmp_path / "run"
+    run_experiment(tiny(), out)
+    folder = RunFolder(out)
+    assert [p.name for p in folder.checkpoint_folders()] == ["000002", "000001"]
+    state = out / "checkpoints" / "000002" / "state.pt"
+    data = bytearray(state.read_bytes())
+    data[len(data) // 2] ^= 0xFF                      # one garbled byte inside the file
+    state.write_bytes(bytes(data))
+    ckpt = folder.load_checkpoint()
+    assert ckpt.iteration == 1
+    err = capsys.readouterr().err
+    assert f"{state}: its SHA-256 differs" in err and "previous checkpoint" in err
+    # the previous one is damaged too (truncated): both are named, nothing is loaded silently
+    buf = out / "checkpoints" / "000001" / "buffer.npz"
+    buf.write_bytes(buf.read_bytes()[:100])
+    with pytest.raises(CheckpointError, match="000002/state.pt.*000001/buffer.npz: 100 bytes"):
+        folder.load_checkpoint()
+
+
+def test_resume_after_a_damaged_newest_checkpoint_recomputes_the_same_run(tmp_path, uninterrupted):
+    out = tmp_path / "run"
+    run_experiment(tiny(), out)
+    (out / "checkpoints" / "000002" / "buffer.npz").write_bytes(b"")      # zero-length file
+    # the run looks unfinished to the loop only through the checkpoint it resumes from
+    run_experiment(tiny(), out, resume=True)
+    same_metrics(read_metrics(out / "metrics.csv"), uninterrupted)
+
+
+def test_a_write_interrupted_before_its_publishing_rename_is_ignored(tmp_path):
+    out = tmp_path / "run"
+    run_experiment(tiny(2), out)
+    half = out / "checkpoints" / ".tmp-000002"
+    half.mkdir()
+    (half / "state.pt").write_bytes(b"partial")
+    folder = RunFolder(out)
+    assert folder.load_checkpoint().iteration == 1
+    folder.save_checkpoint(2, {"iteration": 2}, {})
+    assert not half.exists() and [p.name for p in folder.checkpoint_folders()] == ["000002", "000001"]
+
+
+@pytest.mark.parametrize("present", ["metrics.csv", "config.yaml", "run_info.json"])
+def test_a_new_run_never_writes_into_a_folder_that_holds_one(tmp_path, present):
+    out = tmp_path / "committed"
+    out.mkdir()
+    (out / present).write_text("kept\n")
+    with pytest.raises(FileExistsError, match=f"holds a run .*{present}.*--resume .*fresh folder"):
+        run_experiment(tiny(1), out)
+    assert (out / present).read_text() == "kept\n" and sorted(p.name for p in out.iterdir()) == [present]
+
+
+def test_an_edited_config_is_refused_on_resume(tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    stop_after(monkeypatch, 1)
+    run_experiment(tiny(), out, hours=1.0)
+    cfg = yaml.safe_load((out / "config.yaml").read_text())
+    cfg["mpc_horizon"] = 5
+    (out / "config.yaml").write_text(yaml.safe_dump(cfg))
+    from mbrl_lib.experiments import ConfigError
+
+    with pytest.raises(ConfigError, match="config.yaml was edited after the run started"):
+        run_experiment(load_config(out / "config.yaml"), out, resume=True)
+
+
+def test_a_finished_run_can_drop_its_checkpoints(tmp_path, capsys):
+    out = tmp_path / "run"
+    rows = run_experiment(tiny(2), out, discard_checkpoint_when_done=True)
+    assert not (out / "checkpoints").exists() and (out / "metrics.csv").exists()
+    assert run_experiment(tiny(2), out, resume=True) == read_metrics(out / "metrics.csv")
+    assert "done already" in capsys.readouterr().out and len(rows) == 2
+
+
+def test_reproduce_with_a_budget_keeps_one_checkpoint_and_continues(tmp_path, monkeypatch, uninterrupted):
+    monkeypatch.setattr(reproduce, "EXPERIMENTS", [
+        reproduce.Experiment("tiny", "obstacles_1_iter", tuple(TINY) + ("num_iters=3",))])
+    stop_after(monkeypatch, 2)
+    assert reproduce.reproduce(tmp_path, hours=1.0) == 0
+    out = tmp_path / "tiny" / "seed1"
+    assert reproduce.status(out, 3) == "partial"
+    assert [p.name for p in RunFolder(out).checkpoint_folders()] == ["000001"]
+    monkeypatch.setattr(budget_module, "estimate_iteration_seconds", lambda cfg, rows: 0.0)
+    assert reproduce.reproduce(tmp_path) == 0
+    assert reproduce.status(out, 3) == "done" and not (out / "checkpoints").exists()
+    same_metrics(read_metrics(out / "metrics.csv"), uninterrupted)
+    info = json.loads((out / "run_info.json").read_text())
+    assert info["command"].startswith("mbrl run obstacles_1_iter --seed 1")
+    assert info["commands"][1].startswith(f"mbrl run --resume {out}")
