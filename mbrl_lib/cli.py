@@ -45,6 +45,9 @@ def _parser() -> argparse.ArgumentParser:
     report = sub.add_parser("report", help="markdown table of committed results vs the assignments")
     report.add_argument("results", nargs="?", default="results", help="results folder")
     report.add_argument("--output", default=None, help="write the table here instead of stdout")
+    report.add_argument("--details", action="store_true",
+                        help="add unfinished runs, provenance (commits, machines, code changed since) "
+                             "and per-iteration evaluation statistics")
 
     rep = sub.add_parser("reproduce", help="run every full-scale experiment into results/ (resumes)")
     rep.add_argument("--results", default="results", help="results folder")
@@ -129,7 +132,9 @@ def _plot(args) -> int:
 def _report(args) -> int:
     from mbrl_lib.experiments.report import write_report
 
-    text = write_report(args.results)
+    if not Path(args.results).is_dir():
+        raise FileNotFoundError(f"{args.results}: no such results folder")
+    text = write_report(args.results, details=args.details)
     if args.output:
         Path(args.output).write_text(text)
         print(f"wrote {args.output}")

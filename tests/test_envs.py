@@ -18,14 +18,15 @@ from gymnasium.utils.env_checker import check_env
 import mbrl_lib  # noqa: F401  (registers the environments)
 from mbrl_lib import envs
 from mbrl_lib.envs import OBSTACLES, get_task, is_free, known_env_ids
-from mbrl_lib.envs.reacher7dof import TARGET_HIGH, TARGET_LOW
+from mbrl_lib.envs.reacher7dof import ARM_JOINTS, FIXED_TARGET, PUSHER_XML, TARGET_HIGH, TARGET_LOW
 
 OURS = {
     "mbrl_lib/Obstacles-v0": 100,
     "mbrl_lib/Reacher7DOF-v0": 200,
+    "mbrl_lib/Reacher7DOFRandomTarget-v0": 200,
     "mbrl_lib/HalfCheetah-v0": 500,
 }
-MUJOCO_OURS = ["mbrl_lib/Reacher7DOF-v0", "mbrl_lib/HalfCheetah-v0"]
+MUJOCO_OURS = ["mbrl_lib/Reacher7DOF-v0", "mbrl_lib/Reacher7DOFRandomTarget-v0", "mbrl_lib/HalfCheetah-v0"]
 V5 = ["HalfCheetah-v5", "Hopper-v5", "Swimmer-v5", "Ant-v5", "Reacher-v5", "Pusher-v5"]
 # check_env warns about infinite Box bounds; the cheetah's x position and velocities are
 # unbounded, so for it these two are expected (Obstacles and Reacher7DOF have finite bounds).
@@ -259,7 +260,10 @@ def test_seed_reproducibility(env_id):
 
     first, second, other = rollout(3), rollout(3), rollout(4)
     np.testing.assert_array_equal(first, second)
-    assert not np.array_equal(first[0], other[0])
+    if env_id == "mbrl_lib/Reacher7DOF-v0":   # the assignment's reset has no randomness left
+        np.testing.assert_array_equal(first, other)
+    else:
+        assert not np.array_equal(first[0], other[0])
     env.close()
 
 
@@ -348,12 +352,39 @@ def test_obstacles_batched_termination_near_goal():
 
 
 def test_obstacles_start_region():
+    # the assignment's: uniform in x in [-0.99, 0.59], y in [0.26, 0.99], redrawn until free
     env = gym.make("mbrl_lib/Obstacles-v0")
-    starts = np.array([env.reset(seed=s)[0] for s in range(200)])
+    starts = np.array([env.reset(seed=s)[0] for s in range(2000)])
     assert starts.dtype == np.float32
-    assert (starts[:, 0] >= -0.95).all() and (starts[:, 0] <= -0.5).all()
-    assert (starts[:, 1] >= 0.5).all() and (starts[:, 1] <= 0.95).all()
-    np.testing.assert_allclose(starts[:, 2:], np.tile([0.7, -0.8], (200, 1)), atol=1e-7)
+    xy = starts[:, :2]
+    assert (xy[:, 0] >= -0.99).all() and (xy[:, 0] <= 0.59).all()
+    assert (xy[:, 1] >= 0.26).all() and (xy[:, 1] <= 0.99).all()
+    assert is_free(xy).all()                      # never inside an obstacle or on the border
+    # the whole box is used: close to each of its sides
+    assert xy[:, 0].min() < -0.95 and xy[:, 0].max() > 0.55
+    assert xy[:, 1].min() < 0.30 and xy[:, 1].max() > 0.95
+    # about the share of the box that obstacle 1 (x in (-0.4, 0), y in (0.5, 0.8)) covers is
+    # redrawn, so no start lies in it although it is inside the box
+    box = (0.59 + 0.99) * (0.99 - 0.26)
+    assert not ((xy[:, 0] > -0.4) & (xy[:, 0] < 0.0) & (xy[:, 1] > 0.5) & (xy[:, 1] < 0.8)).any()
+    assert 0.4 * 0.3 / box > 0.1
+    np.testing.assert_allclose(starts[:, 2:], np.tile([0.7, -0.8], (2000, 1)), atol=1e-7)
+
+
+def test_obstacles_rules_of_the_assignment():
+    from mbrl_lib.envs import obstacles
+
+    assert obstacles.OBSTACLES == ((-0.4, 0.8, 0.4, 0.3), (-0.9, 0.3, 0.2, 0.6), (0.6, -0.1, 0.12, 0.4),
+                                   (-0.1, 0.2, 0.15, 0.4), (0.1, -0.7, 0.3, 0.15))
+    assert obstacles.GOAL == (0.7, -0.8) and obstacles.GOAL_RADIUS == 0.1 and obstacles.STEP_SCALE == 0.1
+    env = gym.make("mbrl_lib/Obstacles-v0")
+    env.reset(seed=0, options={"position": (0.2, 0.5)})
+    obs = env.step(np.array([5.0, -5.0]))[0]            # clipped to (1, -1), then scaled by 0.1
+    np.testing.assert_allclose(obs[:2], [0.3, 0.4], atol=1e-6)
+    # imagined states outside the square end the episode in the batched termination
+    task = get_task("mbrl_lib/Obstacles-v0")
+    nxt = torch.tensor([[1.0, 0.0, 0.7, -0.8], [0.0, -0.995, 0.7, -0.8], [0.98, 0.98, 0.7, -0.8]])
+    assert task.terminated(torch.zeros(3, 4), torch.zeros(3, 2), nxt).tolist() == [True, True, False]
 
 
 def test_draw_obstacles():
@@ -366,66 +397,79 @@ def test_draw_obstacles():
     assert len(ax.patches) >= len(OBSTACLES) + 1
 
 
-def test_reacher_targets_and_observation():
+def test_reacher_physics_is_the_assignments():
     env = gym.make("mbrl_lib/Reacher7DOF-v0").unwrapped
-    targets = []
-    for seed in range(300):
+    m = env.model
+    assert env.frame_skip == 2 and env.dt == pytest.approx(0.02)
+    assert gym.spec("mbrl_lib/Reacher7DOF-v0").max_episode_steps == 200
+    assert m.opt.gravity.tolist() == [0.0, 0.0, 0.0] and m.opt.timestep == pytest.approx(0.01)
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER and m.opt.iterations == 100
+    names = [m.joint(i).name for i in range(m.njnt)]
+    assert names == list(ARM_JOINTS) and (m.nq, m.nv, m.nu) == (7, 7, 7)
+    np.testing.assert_allclose(m.dof_armature, 0.004)
+    np.testing.assert_allclose(m.dof_damping, [2.0, 2.0, 0.8, 0.8, 0.8, 0.8, 0.8])
+    np.testing.assert_allclose(m.actuator_gear[:, 0], [20, 10, 10, 10, 10, 10, 10])
+    np.testing.assert_allclose(m.actuator_ctrlrange, np.tile([-1.0, 1.0], (7, 1)))
+    assert m.actuator_ctrllimited.all()
+    colliding = {m.geom(i).name for i in range(m.ngeom) if m.geom_contype[i] or m.geom_conaffinity[i]}
+    assert colliding == {"table", "fingertip"}
+    assert m.geom("table").pos[2] == pytest.approx(-0.425)
+    tip = m.geom("fingertip")
+    assert m.body(tip.bodyid[0]).name == "r_wrist_roll_link" and tip.size[0] == pytest.approx(0.08)
+    np.testing.assert_allclose(tip.pos, [0.03, 0, 0])
+    finger = m.site("finger")
+    assert m.body(finger.bodyid[0]).name == "r_wrist_roll_link"
+    np.testing.assert_allclose(finger.pos, 0.0)
+    assert m.body(m.site("target").bodyid[0]).name == "world"
+    # the arm's chain is gymnasium's pusher.xml: same link offsets, axes and ranges
+    pusher = mujoco.MjModel.from_xml_path(PUSHER_XML)
+    for name in ARM_JOINTS:
+        np.testing.assert_allclose(m.joint(name).range, pusher.joint(name).range)
+        np.testing.assert_allclose(m.joint(name).axis, pusher.joint(name).axis)
+        body = m.body(m.joint(name).bodyid[0]).name
+        np.testing.assert_allclose(m.body(body).pos, pusher.body(body).pos)
+
+
+def test_reacher_reset_observation_and_reward():
+    env = gym.make("mbrl_lib/Reacher7DOF-v0").unwrapped
+    for seed in range(5):
         obs, _ = env.reset(seed=seed)
-        targets.append(obs[17:20])
-        np.testing.assert_array_equal(obs[17:20], env.data.mocap_pos[0])
-    targets = np.array(targets)
-    low, high = np.array(TARGET_LOW), np.array(TARGET_HIGH)
-    assert (targets >= low).all() and (targets <= high).all()
-    # uniform over the whole box: the samples reach close to every face
-    assert (targets.min(0) < low + 0.1 * (high - low)).all()
-    assert (targets.max(0) > high - 0.1 * (high - low)).all()
+        np.testing.assert_array_equal(obs[:14], 0.0)             # the model's initial pose, at rest
+        np.testing.assert_array_equal(obs[17:20], FIXED_TARGET)  # the assignment's target
+        np.testing.assert_array_equal(env.data.qpos, 0.0)
+    first = env.reset(seed=0)[0]
+    np.testing.assert_array_equal(env.reset(seed=123)[0], first)  # every episode starts the same
     # observation layout after a step: qpos, qvel / 10, fingertip (current), target
     obs, reward, terminated, _, info = env.step(np.ones(7))
     np.testing.assert_array_equal(obs[:7], env.data.qpos)
     np.testing.assert_allclose(obs[7:14], env.data.qvel / 10)
-    site = env.data.site("fingertip").xpos.copy()
+    site = env.data.site("finger").xpos.copy()
     mujoco.mj_kinematics(env.model, env.data)
-    np.testing.assert_array_equal(obs[14:17], site)
-    np.testing.assert_array_equal(obs[14:17], env.data.site("fingertip").xpos)
+    np.testing.assert_array_equal(obs[14:17], site)             # up to date with qpos
     assert reward == pytest.approx(-10 * np.linalg.norm(obs[14:17] - obs[17:20]))
+    assert info["distance"] == pytest.approx(np.linalg.norm(obs[14:17] - obs[17:20]))
     assert not terminated
-    assert env.dt == pytest.approx(0.05)
-    assert env.model.opt.gravity.tolist() == [0.0, 0.0, 0.0]
-
-
-def test_reacher_moves_and_targets_are_reachable():
-    env = gym.make("mbrl_lib/Reacher7DOF-v0").unwrapped
-    obs, _ = env.reset(seed=0)
-    for _ in range(20):
+    for _ in range(10):
         moved = env.step(np.ones(7))[0]
-    assert np.linalg.norm(moved[14:17] - obs[14:17]) > 0.1  # a full action moves the arm
-    # damped least-squares inverse kinematics reaches sampled targets within 1 cm
-    model, data = env.model, env.data
-    site = model.site("fingertip").id
-    low, high = model.jnt_range.T
-    jac = np.zeros((3, model.nv))
-    rng = np.random.default_rng(0)
-    for target in rng.uniform(TARGET_LOW, TARGET_HIGH, size=(15, 3)):
-        best = np.inf
-        for q0 in [model.key("home").qpos] + list(rng.uniform(low, high, size=(3, 7))):
-            q = q0.copy()
-            for _ in range(150):
-                data.qpos[:] = q
-                mujoco.mj_kinematics(model, data)
-                mujoco.mj_comPos(model, data)
-                err = target - data.site_xpos[site]
-                if np.linalg.norm(err) < 1e-3:
-                    break
-                mujoco.mj_jacSite(model, data, jac, None, site)
-                q = np.clip(
-                    q + 0.5 * jac.T @ np.linalg.solve(jac @ jac.T + 1e-3 * np.eye(3), err),
-                    low,
-                    high,
-                )
-            best = min(best, np.linalg.norm(err))
-            if best < 0.01:
-                break
-        assert best < 0.01, f"target {target} not reached (error {best:.3f} m)"
+    assert np.linalg.norm(moved[14:17] - first[14:17]) > 0.1   # a full action moves the arm
+
+
+def test_reacher_random_target_option():
+    env = gym.make("mbrl_lib/Reacher7DOFRandomTarget-v0").unwrapped
+    assert env.target_mode == "random"
+    targets = []
+    for seed in range(300):
+        obs, _ = env.reset(seed=seed)
+        np.testing.assert_array_equal(obs[:14], 0.0)
+        targets.append(obs[17:20])
+        np.testing.assert_array_equal(obs[17:20], env.model.site("target").pos)
+    targets = np.array(targets)
+    low, high = np.array(TARGET_LOW), np.array(TARGET_HIGH)
+    assert (targets >= low).all() and (targets <= high).all()
+    assert (targets.min(0) < low + 0.1 * (high - low)).all()   # uniform over the whole box
+    assert (targets.max(0) > high - 0.1 * (high - low)).all()
+    with pytest.raises(ValueError, match="target must be 'fixed'"):
+        gym.make("mbrl_lib/Reacher7DOF-v0", target="box")
 
 
 def test_half_cheetah_observation_and_reset_noise():

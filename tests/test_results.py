@@ -94,7 +94,7 @@ def test_report_regenerates():
     summaries = summarize(RESULTS)
     assert {r.parent.name for r in RUNS} <= {s.experiment for s in summaries}
     for s in summaries:
-        assert s.verdict in ("meets", "misses", "incomplete", "(no target)", "not comparable")
+        assert s.verdict in ("meets", "misses", "incomplete", "(no target)", "previous task")
         # a run that planned in bfloat16 says so in the table, even if its folder name does not
         if "bfloat16" in s.planning_dtypes:
             assert "bf16" in s.label or "bfloat16" in s.label
@@ -105,7 +105,9 @@ def test_every_experiment_gets_a_paragraph_from_its_data():
     paragraphs = describe(RESULTS)
     for s in summarize(RESULTS):
         text = paragraphs[s.experiment]
-        if s.expectation and not s.expectation.caveat:
+        if s.previous_task:
+            assert "previous definition of the task" in text
+        elif s.expectation and not s.expectation.caveat:
             assert f"**{s.verdict}**" in text
         if s.final and not any(v != v for v in s.final) and len(s.final) == 1:
             assert f"{s.final[0]:.1f}" in text

@@ -186,3 +186,62 @@ def test_reproduce_with_a_budget_keeps_one_checkpoint_and_continues(tmp_path, mo
     info = json.loads((out / "run_info.json").read_text())
     assert info["command"].startswith("mbrl run obstacles_1_iter --seed 1")
     assert info["commands"][1].startswith(f"mbrl run --resume {out}")
+
+
+def test_report_marks_runs_made_on_a_previous_task_and_lists_unfinished_ones(tmp_path, monkeypatch):
+    from mbrl_lib.cli import main as mbrl
+    from mbrl_lib.experiments.report import summarize, write_report
+
+    results = tmp_path / "results"
+    run_experiment(tiny(2), results / "obstacles_1_iter" / "seed1")
+    old = results / "obstacles_multi_iter" / "seed1"
+    run_experiment(tiny(2), old)
+    info = json.loads((old / "run_info.json").read_text())
+    info["task_revision"] = 1                        # as a run made before the faithful task
+    (old / "run_info.json").write_text(json.dumps(info))
+    stop_after(monkeypatch, 1)
+    run_experiment(tiny(3), results / "reacher_multi_iter" / "seed1", hours=1.0)   # unfinished
+    verdicts = {s.experiment: (s.verdict, s.label) for s in summarize(results)}
+    assert verdicts["obstacles_multi_iter"] == ("previous task", "obstacles_multi_iter (previous task definition)")
+    assert verdicts["obstacles_1_iter"][0] in ("meets", "misses") and "reacher_multi_iter" not in verdicts
+    text = write_report(results, details=True)
+    assert "reacher_multi_iter/seed1: 1 of 3 iterations (resumes from checkpoint 000000" in text
+    assert "| obstacles_1_iter/seed1 |" in text and "### obstacles_1_iter/seed1" in text
+    stats = text.split("### obstacles_1_iter/seed1")[1]
+    assert "| 0 | 200 |" in stats and "n/a" not in stats.split("###")[0]   # min and max recorded
+    assert mbrl(["report", str(tmp_path / "nowhere")]) == 2
+
+
+def test_a_resume_on_a_redefined_task_is_refused(tmp_path, monkeypatch):
+    from mbrl_lib.experiments import ConfigError
+
+    out = tmp_path / "run"
+    stop_after(monkeypatch, 1)
+    run_experiment(tiny(), out, hours=1.0)
+    info = json.loads((out / "run_info.json").read_text())
+    info["task_revision"] = 1
+    (out / "run_info.json").write_text(json.dumps(info))
+    with pytest.raises(ConfigError, match="started on revision 1 of mbrl_lib/Obstacles-v0"):
+        run_experiment(tiny(), out, resume=True)
+
+
+def test_iteration_statistics_are_those_of_the_evaluation_episodes(tmp_path, monkeypatch):
+    from mbrl_lib.experiments import mpc_loop
+    from mbrl_lib.experiments.report import iteration_statistics
+
+    seen = []
+    real = mpc_loop.evaluate
+
+    def spy(*args, **kwargs):
+        ev = real(*args, **kwargs)
+        seen.append(ev.returns.copy())
+        return ev
+
+    monkeypatch.setattr(mpc_loop, "evaluate", spy)
+    run_experiment(tiny(2), tmp_path / "run")
+    stats = iteration_statistics(tmp_path / "run")
+    for row, returns in zip(stats, seen, strict=True):
+        assert row["average"] == pytest.approx(returns.mean(), abs=1e-4)
+        assert row["std"] == pytest.approx(returns.std(), abs=1e-4)
+        assert row["min"] == pytest.approx(returns.min(), abs=1e-4)
+        assert row["max"] == pytest.approx(returns.max(), abs=1e-4)

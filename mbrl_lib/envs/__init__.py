@@ -3,7 +3,9 @@
 Importing this package (``import mbrl_lib`` does) registers
 
 * ``mbrl_lib/Obstacles-v0``: 2-D point navigation around obstacles, pure numpy, 100 steps;
-* ``mbrl_lib/Reacher7DOF-v0``: a 7-joint arm reaching a random target, MuJoCo, 200 steps;
+* ``mbrl_lib/Reacher7DOF-v0``: the second assignment's 7-joint arm reaching the target
+  (0.1, 0.1, 0.1) from the same pose every episode, MuJoCo, 200 steps;
+* ``mbrl_lib/Reacher7DOFRandomTarget-v0``: the same arm with a random target per episode;
 * ``mbrl_lib/HalfCheetah-v0``: gymnasium's half-cheetah, one physics step per action, with a
   front-leg posture penalty, 500 steps;
 
@@ -34,6 +36,8 @@ __all__ = [
     "OBSTACLES",
     "ENV_IDS",
     "ObstaclesEnv",
+    "TASK_REVISIONS",
+    "task_revision",
     "TaskFunctions",
     "check_action",
     "draw_obstacles",
@@ -43,18 +47,40 @@ __all__ = [
 ]
 
 #: our environment ids with their entry points and episode lengths
-_REGISTRATIONS: dict[str, tuple[str, int]] = {
-    "mbrl_lib/Obstacles-v0": ("mbrl_lib.envs.obstacles:ObstaclesEnv", 100),
-    "mbrl_lib/Reacher7DOF-v0": ("mbrl_lib.envs.reacher7dof:Reacher7DOFEnv", 200),
-    "mbrl_lib/HalfCheetah-v0": ("mbrl_lib.envs.half_cheetah:HalfCheetahEnv", 500),
+_REGISTRATIONS: dict[str, tuple[str, int, dict]] = {
+    "mbrl_lib/Obstacles-v0": ("mbrl_lib.envs.obstacles:ObstaclesEnv", 100, {}),
+    "mbrl_lib/Reacher7DOF-v0": ("mbrl_lib.envs.reacher7dof:Reacher7DOFEnv", 200, {}),
+    "mbrl_lib/Reacher7DOFRandomTarget-v0": ("mbrl_lib.envs.reacher7dof:Reacher7DOFEnv", 200,
+                                            {"target": "random"}),
+    "mbrl_lib/HalfCheetah-v0": ("mbrl_lib.envs.half_cheetah:HalfCheetahEnv", 500, {}),
 }
 ENV_IDS: tuple[str, ...] = tuple(_REGISTRATIONS)
 
+TASK_REVISIONS: dict[str, int] = {
+    "mbrl_lib/Obstacles-v0": 2,
+    "mbrl_lib/Reacher7DOF-v0": 2,
+    "mbrl_lib/Reacher7DOFRandomTarget-v0": 2,
+    "mbrl_lib/HalfCheetah-v0": 1,
+}
+"""The definition of each of our tasks, counted up whenever a change makes old returns
+incomparable; run_info.json records it, and the report marks runs made on an older one.
+
+Revision 2 (both made faithful to the second assignment): Obstacles-v0 starts in the
+assignment's region x in [-0.99, 0.59], y in [0.26, 0.99] (revision 1: a corner of it,
+x in [-0.95, -0.5], y in [0.5, 0.95]); Reacher7DOF-v0 is the assignment's arm (pusher.xml's
+chain, frame skip 2, fixed target (0.1, 0.1, 0.1), zero start pose), where revision 1 was a
+model written for this library (frame skip 5, random target, noisy start)."""
+
+
+def task_revision(env_id: str) -> int:
+    """The current :data:`TASK_REVISIONS` entry of ``env_id`` (1 for tasks not listed there)."""
+    return TASK_REVISIONS.get(env_id, 1)
+
 
 def _register_all() -> None:
-    for env_id, (entry_point, max_steps) in _REGISTRATIONS.items():
+    for env_id, (entry_point, max_steps, kwargs) in _REGISTRATIONS.items():
         if env_id not in registry:  # re-import (e.g. importlib.reload) must not re-register
-            register(id=env_id, entry_point=entry_point, max_episode_steps=max_steps)
+            register(id=env_id, entry_point=entry_point, max_episode_steps=max_steps, kwargs=kwargs)
 
 
 def _default_headless_gl() -> None:

@@ -15,10 +15,18 @@ The map (y points up; the book draws it with :func:`draw_obstacles`)::
 * action in ``[-1, 1]^2`` (out-of-range actions are clipped); the point moves by
   ``action / 10``. A move whose end point lies inside an obstacle or outside the open square
   ``(-0.99, 0.99)^2`` is refused: the point stays where it is.
-* reward = ``-||new position - goal||``; terminated when that distance is below 0.1.
-* start: uniform in ``x in [-0.95, -0.5], y in [0.5, 0.95]``, resampled until valid.
+* reward = ``-||new position - goal||``; terminated when that distance is below 0.1 (the
+  batched termination for planning also ends imagined states outside ``[-0.99, 0.99]^2``,
+  as the assignment's reward function does; the real point never gets there).
+* start: uniform in ``x in [-0.99, 0.59], y in [0.26, 0.99]``, redrawn until valid (inside
+  the open square and outside every obstacle), as in the assignment.
 * 100 steps an episode: the registered ``max_episode_steps`` truncates (``env.unwrapped``
   never truncates by itself, like gymnasium's own environments).
+
+The obstacles, the goal (0.7, -0.8), the action scale (0.1 after clipping to [-1, 1]), the
+refused moves (strict inequalities: edges are free) and the reward are the assignment's.
+Kept different: the position is stored in float32 (the assignment keeps float64), so that the
+float32 observation is the whole state, bit for bit.
 """
 
 from __future__ import annotations
@@ -57,8 +65,8 @@ BOUNDARY: float = 0.99
 GOAL: tuple[float, float] = (0.7, -0.8)
 #: An episode ends once the point is closer than this to the goal.
 GOAL_RADIUS: float = 0.1
-START_LOW: tuple[float, float] = (-0.95, 0.5)
-START_HIGH: tuple[float, float] = (-0.5, 0.95)
+START_LOW: tuple[float, float] = (-0.99, 0.26)
+START_HIGH: tuple[float, float] = (0.59, 0.99)
 STEP_SCALE: float = 0.1
 
 

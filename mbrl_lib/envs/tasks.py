@@ -123,8 +123,12 @@ def _obstacles_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
 
 
 def _obstacles_terminated(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
-    """Obstacles-v0: the new position is closer than 0.1 to the goal. Exact."""
-    return torch.linalg.vector_norm(next_obs[..., 0:2] - next_obs[..., 2:4], dim=-1) < 0.1
+    """Obstacles-v0: the new position is closer than 0.1 to the goal, or outside the square
+    ``[-0.99, 0.99]^2`` (as in the assignment's reward function; the real point is never
+    outside, since such moves are refused, but an imagined one can be). Exact."""
+    pos = next_obs[..., 0:2]
+    reached = torch.linalg.vector_norm(pos - next_obs[..., 2:4], dim=-1) < 0.1
+    return reached | (pos.abs() > 0.99).any(dim=-1)
 
 
 def _reacher7dof_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
@@ -260,6 +264,7 @@ def _pusher_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
 _SPECS: dict[str, tuple[RewardFn, TerminatedFn, tuple[int, ...], int, float, int, bool]] = {
     "mbrl_lib/Obstacles-v0": (_obstacles_reward, _obstacles_terminated, (4,), 2, 1.0, 100, True),
     "mbrl_lib/Reacher7DOF-v0": (_reacher7dof_reward, _never, (20,), 7, 1.0, 200, True),
+    "mbrl_lib/Reacher7DOFRandomTarget-v0": (_reacher7dof_reward, _never, (20,), 7, 1.0, 200, True),
     "mbrl_lib/HalfCheetah-v0": (_cheetah_v0_reward, _never, (21,), 6, 1.0, 500, True),
     "HalfCheetah-v5": (_cheetah_v5_reward, _never, (17,), 6, 1.0, 1000, False),
     "Hopper-v5": (_hopper_reward, _hopper_terminated, (11,), 3, 1.0, 1000, False),

@@ -35,18 +35,11 @@ class Expectation:
     """Why our number cannot be set beside the assignment's (then the verdict says so)."""
 
 
-_REACHER_CAVEAT = (
-    "the assignment's 7-DoF reacher is not available here; mbrl_lib/Reacher7DOF-v0 is a "
-    "model written for this library with reward -10 * fingertip-target distance, so its "
-    "returns are on a different scale (for a baseline, train_return of iteration 0 in "
-    "metrics.csv is the mean return of the random policy that collects the first data)")
-
 EXPECTED = {
     "halfcheetah_0_iter": Expectation("loss < 0.2 by step 500", "loss_at_500", 0.2, higher_is_better=False),
     "obstacles_1_iter": Expectation("eval return > -70", "eval_return", -70.0),
     "obstacles_multi_iter": Expectation("about -25 to -20", "eval_return", -25.0),
-    "reacher_multi_iter": Expectation("about -300 to -250", "eval_return", -300.0,
-                                      caveat=_REACHER_CAVEAT),
+    "reacher_multi_iter": Expectation("about -300 to -250", "eval_return", -300.0),
     "halfcheetah_multi_iter": Expectation("about 250 to 350", "eval_return", 250.0),
     "halfcheetah_cem": Expectation("about 800 or more", "eval_return", 800.0),
     "halfcheetah_mbpo": Expectation("about 700 or more at rollout length 10", "eval_return", 700.0),
@@ -66,13 +59,19 @@ class ExperimentSummary:
     expectation: Expectation | None
     planning_dtypes: tuple[str, ...] = ()
     """The MPC runs' ``planning_dtype`` values (empty for runs that do not plan)."""
+    previous_task: bool = False
+    """Some run was made on an older definition of its task (:data:`mbrl_lib.envs.TASK_REVISIONS`)."""
 
     @property
     def label(self) -> str:
-        """The experiment name, marked when its runs planned in bfloat16 without the name saying so."""
+        """The experiment name, marked when its runs planned in bfloat16 without the name saying
+        so, and when they ran on a previous definition of the task."""
+        label = self.experiment
         if "bfloat16" in self.planning_dtypes and "planning_dtype" not in self.experiment:
-            return f"{self.experiment} (bf16 planning)"
-        return self.experiment
+            label += " (bf16 planning)"
+        if self.previous_task:
+            label += " (previous task definition)"
+        return label
 
     @property
     def verdict(self) -> str:
@@ -81,6 +80,8 @@ class ExperimentSummary:
             return "(no target)"
         if e.caveat:
             return "not comparable"
+        if self.previous_task:
+            return "previous task"
         values = self.loss_at_500 if e.metric == "loss_at_500" else self.final
         if not values or any(math.isnan(v) for v in values):
             return "incomplete"
@@ -158,6 +159,7 @@ def summarize(results: str | Path) -> list[ExperimentSummary]:
         cfg = yaml.safe_load((runs[0] / "config.yaml").read_text())
         finals, bests, walls, losses, seeds, steps = [], [], [], [], [], 0
         dtypes: set[str] = set()
+        previous = False
         for run in runs:
             rows = read_metrics(run / "metrics.csv")
             if not rows:
@@ -172,9 +174,21 @@ def summarize(results: str | Path) -> list[ExperimentSummary]:
             seeds.append(int(run_cfg["seed"]))
             if run_cfg.get("algorithm") == "mpc":
                 dtypes.add(str(run_cfg.get("planning_dtype", "float32")))
+            previous |= made_on_previous_task(run)
         out.append(ExperimentSummary(experiment, seeds, finals, bests, steps, walls, losses,
-                                     _expectation(experiment, cfg), tuple(sorted(dtypes))))
+                                     _expectation(experiment, cfg), tuple(sorted(dtypes)), previous))
     return out
+
+
+def made_on_previous_task(run: str | Path) -> bool:
+    """Whether the run's task has been redefined since it was made (run_info.json's
+    ``task_revision``, 1 where it is not recorded, against today's :func:`task_revision`)."""
+    from mbrl_lib.envs import task_revision
+
+    run = Path(run)
+    env_id = yaml.safe_load((run / "config.yaml").read_text()).get("env_id", "")
+    info = json.loads((run / "run_info.json").read_text()) if (run / "run_info.json").exists() else {}
+    return int(info.get("task_revision", 1)) < task_revision(env_id)
 
 
 def eval_standard_errors(run: str | Path) -> np.ndarray:
@@ -280,16 +294,141 @@ def describe(results: str | Path = "results") -> dict[str, str]:
             text += " The assignment gives no number for it."
         elif s.verdict == "not comparable":
             text += f" The assignment expects {e.text}, but the returns are not on its scale."
+        elif s.verdict == "previous task":
+            text += (f" The assignment expects {e.text}, but these runs were made on the previous "
+                     "definition of the task, so they are not judged against it until they are re-run.")
         else:
             text += f" The assignment expects {e.text}: **{s.verdict}**."
+        if s.previous_task and s.verdict != "previous task":
+            text += " Made on the previous definition of the task (kept until it is re-run)."
         if "bfloat16" in s.planning_dtypes:
             text += " Planned in bfloat16."
         out[s.experiment] = text
     return out
 
 
-def write_report(results: str | Path = "results") -> str:
-    """A markdown table of every experiment under ``results``."""
+# The code an experiment's results depend on, for "changed since": the task's own module and
+# the shared code of its loop (documentation-only edits count too: the list says which files).
+_SHARED_CODE = ("mbrl_lib/envs/tasks.py", "mbrl_lib/envs/_common.py", "mbrl_lib/data", "mbrl_lib/models",
+                "mbrl_lib/experiments/common.py", "mbrl_lib/experiments/config.py", "mbrl_lib/configs")
+_ALGORITHM_CODE = {"mpc": ("mbrl_lib/planning", "mbrl_lib/experiments/mpc_loop.py"),
+                   "mbpo": ("mbrl_lib/agents", "mbrl_lib/experiments/mbpo_loop.py",
+                            "mbrl_lib/experiments/mpc_loop.py")}
+_TASK_CODE = {"mbrl_lib/Obstacles-v0": "mbrl_lib/envs/obstacles.py",
+              "mbrl_lib/Reacher7DOF-v0": "mbrl_lib/envs/reacher7dof.py",
+              "mbrl_lib/Reacher7DOFRandomTarget-v0": "mbrl_lib/envs/reacher7dof.py",
+              "mbrl_lib/HalfCheetah-v0": "mbrl_lib/envs/half_cheetah.py"}
+
+
+def code_paths(cfg: dict) -> tuple[str, ...]:
+    """The repository paths whose changes can change the results of a run with config ``cfg``."""
+    task = _TASK_CODE.get(cfg.get("env_id", ""), "mbrl_lib/envs")
+    return (task, *_SHARED_CODE, *_ALGORITHM_CODE.get(cfg.get("algorithm", "mpc"), ()))
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where and with which code one run was made."""
+
+    run: Path
+    commits: tuple[str, ...]
+    """Every segment's commit (one per invocation of ``mbrl run``), in order, without repeats."""
+    dirty: bool
+    """Some segment ran with uncommitted library changes."""
+    machines: tuple[str, ...]
+    changed_since: tuple[str, ...] | None
+    """Files of :func:`code_paths` that differ between the run's last commit and this checkout
+    (None: cannot be told here, e.g. no git or the commit is unknown)."""
+
+
+def provenance(run: str | Path) -> Provenance:
+    from mbrl_lib.experiments.run_folder import changed_since
+
+    run = Path(run)
+    info = json.loads((run / "run_info.json").read_text()) if (run / "run_info.json").exists() else {}
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    segments = info.get("segments") or [info]       # runs from before segments: one
+    commits = tuple(dict.fromkeys(str(s.get("git_commit") or "?") for s in segments))
+    machines = tuple(dict.fromkeys(
+        f"{s.get('cpu', '?')} [{' '.join(s['cpu_features']) if 'cpu_features' in s else 'features not recorded'}]"
+        for s in segments))
+    last = commits[-1] if commits and commits[-1] != "?" else None
+    changed = changed_since(last, code_paths(cfg))
+    return Provenance(run, commits, any(bool(s.get("git_dirty")) for s in segments), machines,
+                      None if changed is None else tuple(changed))
+
+
+def provenance_table(results: str | Path = "results") -> str:
+    """A markdown table: per finished run, its commits, machines and what changed since."""
+    lines = ["| run | commit(s) | machine(s) | library code changed since |", "| --- | --- | --- | --- |"]
+    for run in run_dirs(results):
+        p = provenance(run)
+        commits = ", ".join(c[:8] for c in p.commits) + (" (uncommitted changes)" if p.dirty else "")
+        if p.changed_since is None:
+            changed = "unknown here"
+        elif not p.changed_since:
+            changed = "no"
+        else:
+            shown = ", ".join(f.removeprefix("mbrl_lib/") for f in p.changed_since[:4])
+            more = f" and {len(p.changed_since) - 4} more" if len(p.changed_since) > 4 else ""
+            changed = f"{len(p.changed_since)} files: {shown}{more}"
+        across = " (continued on another machine)" if len(p.machines) > 1 else ""
+        lines.append(f"| {run.parent.name}/{run.name} | {commits} | {'; '.join(p.machines)}{across} | {changed} |")
+    return "\n".join(lines) + "\n"
+
+
+def iteration_statistics(run: str | Path) -> list[dict[str, float]]:
+    """Per iteration of an MPC run: the average, standard deviation, minimum and maximum of its
+    evaluation returns (what the first assignment's log prints); NaN where a run predates the
+    min/max columns."""
+    rows = read_metrics(Path(run) / "metrics.csv")
+    nan = float("nan")
+    return [{"iteration": int(r["iteration"]), "env_steps": int(r["env_steps"]), "average": r["eval_return"],
+             "std": r.get("eval_return_std", nan), "min": r.get("eval_return_min", nan),
+             "max": r.get("eval_return_max", nan)} for r in rows]
+
+
+def iteration_statistics_table(run: str | Path) -> str:
+    """:func:`iteration_statistics` as a markdown table."""
+    def cell(v: float) -> str:
+        return "n/a" if math.isnan(v) else f"{v:.1f}"
+
+    lines = ["| iteration | env steps | average | std | min | max |", "| --- | --- | --- | --- | --- | --- |"]
+    lines += [f"| {r['iteration']} | {r['env_steps']} | {cell(r['average'])} | {cell(r['std'])} | "
+              f"{cell(r['min'])} | {cell(r['max'])} |" for r in iteration_statistics(run)]
+    return "\n".join(lines) + "\n"
+
+
+def unfinished_table(results: str | Path = "results") -> str:
+    """A markdown list of the runs that have not finished (empty string if there are none)."""
+    items = []
+    for run, done, wanted in unfinished_runs(results):
+        ckpts = sorted((run / "checkpoints").glob("[0-9]*")) if (run / "checkpoints").exists() else []
+        resume = f"resumes from checkpoint {ckpts[-1].name}" if ckpts else "no checkpoint"
+        items.append(f"- {run.parent.name}/{run.name}: {done} of {wanted} iterations ({resume}; "
+                     "`mbrl reproduce` continues it)")
+    return "\n".join(items) + ("\n" if items else "")
+
+
+def _experiment_one_row(results: str | Path) -> str | None:
+    """The first assignment's experiment 1 (a model of random data alone, with MPC, on the
+    cheetah) is iteration 0 of halfcheetah_multi_iter: its own row."""
+    runs = _runs_by_experiment(results).get("halfcheetah_multi_iter", [])
+    if not runs:
+        return None
+    firsts = [read_metrics(r / "metrics.csv")[0] for r in runs]
+    seeds = [int(yaml.safe_load((r / "config.yaml").read_text())["seed"]) for r in runs]
+    return (f"| halfcheetah_multi_iter, iteration 0 (random data only; first assignment, experiment 1) | "
+            f"report it (no number given) | {_mean_spread([f['eval_return'] for f in firsts])} | | "
+            f"{', '.join(map(str, seeds))} | {int(firsts[0]['env_steps'])} | | (no target) |")
+
+
+def write_report(results: str | Path = "results", details: bool = False) -> str:
+    """A markdown table of every finished experiment under ``results``.
+
+    ``details`` adds the unfinished runs, the provenance of every run (commits, machines, what
+    changed since) and the per-iteration evaluation statistics of every MPC experiment.
+    """
     summaries = summarize(results)
     if not summaries:
         return f"No runs under {results}/ yet (expected {results}/<experiment>/seed<N>/metrics.csv)."
@@ -308,10 +447,17 @@ def write_report(results: str | Path = "results") -> str:
             f"| {s.label} | {expected} | {final} | {_mean_spread(s.best)} | "
             f"{', '.join(map(str, s.seeds))} | {s.env_steps} | {wall} | {s.verdict} |"
         )
+        if s.experiment == "halfcheetah_multi_iter" and (row := _experiment_one_row(results)):
+            lines.append(row)
     caveats = [(s.experiment, s.expectation.caveat) for s in summaries
                if s.expectation and s.expectation.caveat]
     for experiment, caveat in caveats:
         lines += ["", f"*not comparable* ({experiment}): {caveat}."]
+    if any(s.previous_task for s in summaries):
+        lines += ["", "*previous task definition*: made before the task became the assignment's "
+                  "(mbrl_lib.envs.TASK_REVISIONS: the obstacle field's start region, the 7-DOF "
+                  "reacher's arm and target); kept until re-run, and not judged against the "
+                  "assignment's number."]
     if any("(bf16 planning)" in s.label for s in summaries):
         lines += ["", "*bf16 planning*: the MPC planner ran its model forwards in bfloat16 "
                   "(`--set planning_dtype=bfloat16`). On obstacles_1_iter "
@@ -325,4 +471,13 @@ def write_report(results: str | Path = "results") -> str:
     lines += ["", f"Measured on: {'; '.join(cpus)} (torch threads: "
               f"{', '.join(sorted({str(i.get('torch_threads')) for i in infos}))}). Wall times "
               "are comparable only between runs on the same machine."]
+    if details:
+        unfinished = unfinished_table(results)
+        lines += ["", "## Unfinished runs", "", unfinished or "None."]
+        lines += ["", "## Provenance", "", provenance_table(results)]
+        lines += ["", "## Evaluation returns per iteration (MPC runs)"]
+        for run in run_dirs(results):
+            cfg = yaml.safe_load((run / "config.yaml").read_text())
+            if cfg.get("algorithm", "mpc") == "mpc" and cfg.get("num_eval_trajectories"):
+                lines += ["", f"### {run.parent.name}/{run.name}", "", iteration_statistics_table(run)]
     return "\n".join(lines) + "\n"

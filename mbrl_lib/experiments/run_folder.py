@@ -264,7 +264,7 @@ class RunFolder:
         return json.loads(self.info_path.read_text()) if self.info_path.exists() else {}
 
     def start_segment(self, command: str, code: dict[str, Any], device: str, config_sha256: str,
-                      start_iteration: int, budget_hours: float | None) -> None:
+                      start_iteration: int, budget_hours: float | None, task_revision: int = 1) -> None:
         """Record, before any work, that an invocation of the run starts (or resumes) here."""
         import mujoco
         import numpy
@@ -277,6 +277,7 @@ class RunFolder:
             "host": platform.node(), "torch_threads": torch.get_num_threads(), "device": device,
             "started": _now(), "ended": None, "start_iteration": start_iteration,
             "iterations_done": start_iteration, "budget_hours": budget_hours, "stopped": "running",
+            "task_revision": task_revision,
         }
         segments = [*info.get("segments", []), segment]
         commands = [*info.get("commands", []), command]
@@ -290,6 +291,8 @@ class RunFolder:
             "command": commands[0],          # the first command made the run; later ones resumed it
             "commands": commands,
             "config_sha256": info.get("config_sha256", config_sha256),
+            # the task definition the run started on (a resume on a newer one is refused)
+            "task_revision": info.get("task_revision", task_revision),
             "segments": segments,
             "machines": sorted({_machine(s) for s in segments}),
         })

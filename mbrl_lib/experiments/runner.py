@@ -57,6 +57,14 @@ def run_experiment(
                 "from the one in run_info.json); a run keeps its config to the end: restore the "
                 "file, or start a new run in a fresh folder")
         stored = make_config(yaml.safe_load(folder.config_path.read_text()))
+        from mbrl_lib.envs import task_revision
+
+        made_on = folder.read_info().get("task_revision", 1)
+        if made_on != task_revision(stored.env_id):
+            raise ConfigError(
+                f"--resume {out}: the run started on revision {made_on} of {stored.env_id}, and this "
+                f"mbrl_lib defines revision {task_revision(stored.env_id)} (see mbrl_lib.envs.TASK_REVISIONS); "
+                "a run cannot change its task half-way: start a new run in a fresh folder")
         differs = {k: (v, getattr(cfg, k)) for k, v in stored.to_dict().items()
                    if getattr(cfg, k) != v and k not in ("progress", "num_threads", "device")}
         if differs:
@@ -85,9 +93,12 @@ def run_experiment(
         print(f"{out}: no checkpoint yet (the run stopped inside its first iteration): "
               "starting it from iteration 0", file=sys.stderr)
     code = code_version()     # of the code that runs now (uncommitted library edits: git_dirty)
+    from mbrl_lib.envs import task_revision
+
     folder.start_segment(
         command or " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]), code, str(device),
-        config_digest(folder.config_path), 0 if checkpoint is None else checkpoint.iteration + 1, hours)
+        config_digest(folder.config_path), 0 if checkpoint is None else checkpoint.iteration + 1, hours,
+        task_revision=task_revision(cfg.env_id))
     budget = Budget(hours)
     started = time.perf_counter()
     stopped, rows = "error", []
