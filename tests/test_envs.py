@@ -381,10 +381,11 @@ def test_obstacles_rules_of_the_assignment():
     env.reset(seed=0, options={"position": (0.2, 0.5)})
     obs = env.step(np.array([5.0, -5.0]))[0]            # clipped to (1, -1), then scaled by 0.1
     np.testing.assert_allclose(obs[:2], [0.3, 0.4], atol=1e-6)
-    # imagined states outside the square end the episode in the batched termination
+    # leaving the square is no way out in imagination: only the goal terminates a planned
+    # episode (our planners stop counting rewards at termination; the assignment's ignore it)
     task = get_task("mbrl_lib/Obstacles-v0")
-    nxt = torch.tensor([[1.0, 0.0, 0.7, -0.8], [0.0, -0.995, 0.7, -0.8], [0.98, 0.98, 0.7, -0.8]])
-    assert task.terminated(torch.zeros(3, 4), torch.zeros(3, 2), nxt).tolist() == [True, True, False]
+    nxt = torch.tensor([[1.0, 0.0, 0.7, -0.8], [0.0, -0.995, 0.7, -0.8], [0.72, -0.75, 0.7, -0.8]])
+    assert task.terminated(torch.zeros(3, 4), torch.zeros(3, 2), nxt).tolist() == [False, False, True]
 
 
 def test_draw_obstacles():

@@ -15,9 +15,7 @@ The map (y points up; the book draws it with :func:`draw_obstacles`)::
 * action in ``[-1, 1]^2`` (out-of-range actions are clipped); the point moves by
   ``action / 10``. A move whose end point lies inside an obstacle or outside the open square
   ``(-0.99, 0.99)^2`` is refused: the point stays where it is.
-* reward = ``-||new position - goal||``; terminated when that distance is below 0.1 (the
-  batched termination for planning also ends imagined states outside ``[-0.99, 0.99]^2``,
-  as the assignment's reward function does; the real point never gets there).
+* reward = ``-||new position - goal||``; terminated when that distance is below 0.1.
 * start: uniform in ``x in [-0.99, 0.59], y in [0.26, 0.99]``, redrawn until valid (inside
   the open square and outside every obstacle), as in the assignment.
 * 100 steps an episode: the registered ``max_episode_steps`` truncates (``env.unwrapped``
@@ -26,7 +24,9 @@ The map (y points up; the book draws it with :func:`draw_obstacles`)::
 The obstacles, the goal (0.7, -0.8), the action scale (0.1 after clipping to [-1, 1]), the
 refused moves (strict inequalities: edges are free) and the reward are the assignment's.
 Kept different: the position is stored in float32 (the assignment keeps float64), so that the
-float32 observation is the whole state, bit for bit.
+float32 observation is the whole state, bit for bit; and the assignment's reward function also
+calls a state outside ``[-0.99, 0.99]^2`` done, which the real point never reaches and which
+the batched termination used for planning leaves out (see ``mbrl_lib.envs.tasks``).
 """
 
 from __future__ import annotations

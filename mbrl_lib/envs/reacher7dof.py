@@ -63,10 +63,10 @@ GEAR: dict[str, float] = {"r_shoulder_pan_joint": 20.0}
 TABLE_Z: float = -0.425
 
 _CAMERA = {
-    "distance": 2.2,
+    "distance": 1.9,
     "azimuth": 135.0,
-    "elevation": -25.0,
-    "lookat": np.array([0.0, -0.3, -0.1]),
+    "elevation": -30.0,
+    "lookat": np.array([0.25, -0.25, 0.0]),
 }
 
 
@@ -104,7 +104,7 @@ def build_model(width: int = 480, height: int = 480) -> mujoco.MjModel:
     wrist.add_geom(name="fingertip", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.08, 0, 0],
                    pos=[0.03, 0.0, 0.0], contype=1, conaffinity=1, rgba=[0.85, 0.35, 0.2, 1.0])
     wrist.add_site(name="finger", pos=[0.0, 0.0, 0.0], size=[0.01, 0, 0])
-    spec.worldbody.add_site(name="target", pos=list(FIXED_TARGET), size=[0.03, 0, 0],
+    spec.worldbody.add_site(name="target", pos=list(FIXED_TARGET), size=[0.04, 0, 0],
                             rgba=[0.1, 0.7, 0.2, 1.0])
     spec.visual.global_.offwidth = max(int(width), 480)
     spec.visual.global_.offheight = max(int(height), 480)

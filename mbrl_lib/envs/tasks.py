@@ -123,12 +123,15 @@ def _obstacles_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
 
 
 def _obstacles_terminated(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
-    """Obstacles-v0: the new position is closer than 0.1 to the goal, or outside the square
-    ``[-0.99, 0.99]^2`` (as in the assignment's reward function; the real point is never
-    outside, since such moves are refused, but an imagined one can be). Exact."""
-    pos = next_obs[..., 0:2]
-    reached = torch.linalg.vector_norm(pos - next_obs[..., 2:4], dim=-1) < 0.1
-    return reached | (pos.abs() > 0.99).any(dim=-1)
+    """Obstacles-v0: the new position is closer than 0.1 to the goal. Exact.
+
+    The assignment's reward function also marks states outside ``[-0.99, 0.99]^2`` as done,
+    but its planner ignores ``dones``, and the real point never gets there (such moves are
+    refused). Our planners stop counting rewards once an imagined episode terminates, so the
+    same rule here would make leaving the square in imagination look like an escape from the
+    negative rewards: it is left out on purpose.
+    """
+    return torch.linalg.vector_norm(next_obs[..., 0:2] - next_obs[..., 2:4], dim=-1) < 0.1
 
 
 def _reacher7dof_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
