@@ -74,13 +74,17 @@ def _hours(text: str) -> float:
 
 
 def _run(args) -> int:
-    from mbrl_lib.experiments.config import load_config
+    from mbrl_lib.experiments.config import ConfigError, load_config
     from mbrl_lib.experiments.runner import run_experiment
 
     overrides = list(args.overrides)
     if args.no_progress:
         overrides.append("progress=false")
+    if args.resume and args.out:
+        raise ConfigError(f"--out {args.out} beside --resume {args.resume}: a resumed run stays in its "
+                          "own folder; give only --resume")
     if args.resume:
+        args.run_folder = args.resume
         stored = Path(args.resume) / "config.yaml"
         if not stored.exists():
             raise FileNotFoundError(f"--resume {args.resume}: no config.yaml there; is it a run folder?")
@@ -96,11 +100,11 @@ def _run(args) -> int:
             raise SystemExit("mbrl run: give a CONFIG (a shipped name or a YAML path); "
                              f"'mbrl configs' lists them{hint}")
         cfg = load_config(args.config, overrides, seed=args.seed)
-        rows = run_experiment(cfg, args.out, command=args.command_line, hours=args.hours,
-                              discard_checkpoint_when_done=args.discard_checkpoint_when_done)
         from mbrl_lib.experiments.runner import default_out_dir
 
-        out = args.out or default_out_dir(cfg)
+        out = args.run_folder = args.out or default_out_dir(cfg)
+        rows = run_experiment(cfg, out, command=args.command_line, hours=args.hours,
+                              discard_checkpoint_when_done=args.discard_checkpoint_when_done)
     last = rows[-1] if rows else {}
     print(f"run folder: {out}")
     if last:
@@ -116,13 +120,17 @@ def _plot(args) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from mbrl_lib.experiments.config import ConfigError
     from mbrl_lib.experiments.plots import plot_model_loss, plot_runs
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    if args.metric == "model_loss":
-        plot_model_loss(args.dirs, ax=ax, title=args.title)
-    else:
-        plot_runs(args.dirs, args.metric, x=args.x, ax=ax, title=args.title)
+    try:
+        if args.metric == "model_loss":
+            plot_model_loss(args.dirs, ax=ax, title=args.title)
+        else:
+            plot_runs(args.dirs, args.metric, x=args.x, ax=ax, title=args.title)
+    except ValueError as err:   # a metric or label the run folders do not have
+        raise ConfigError(str(err)) from None
     fig.tight_layout()
     fig.savefig(args.output, dpi=110)
     print(f"wrote {args.output}")
@@ -147,7 +155,9 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = _parser().parse_args(argv)
     args.command_line = shlex.join(["mbrl", *argv])
+    from mbrl_lib.errors import NumericalError
     from mbrl_lib.experiments.config import ConfigError
+    from mbrl_lib.experiments.run_folder import CheckpointError
 
     try:
         if args.command == "run":
@@ -166,11 +176,17 @@ def main(argv: list[str] | None = None) -> int:
 
             print("\n".join(shipped_configs()))
             return 0
-    except (ConfigError, FileNotFoundError, FileExistsError, ValueError) as err:
+    except (ConfigError, FileNotFoundError, FileExistsError, CheckpointError) as err:
+        # what the user can fix: one line, no traceback (anything else is a bug: traceback)
         print(f"mbrl {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except NumericalError as err:
+        print(f"mbrl {args.command}: stopped: {err}", file=sys.stderr)
+        return 3
     except KeyboardInterrupt:
-        print("\ninterrupted: resume with  mbrl run --resume <run folder>", file=sys.stderr)
+        folder = getattr(args, "run_folder", None)
+        hint = f"mbrl run --resume {folder}" if folder else "mbrl reproduce (it resumes unfinished runs)"
+        print(f"\ninterrupted: continue with  {hint}", file=sys.stderr)
         return 130
     return 1
 

@@ -119,6 +119,7 @@ def branch_rollouts(
     length: int,
     generator: torch.Generator | None = None,
     sample: bool = True,
+    report: dict[str, int] | None = None,
 ) -> dict[str, Tensor]:
     """Roll the current policy out through the learned model from B start states, all at once.
 
@@ -140,6 +141,9 @@ def branch_rollouts(
         generator: torch generator for the member choice and the model's sampling noise.
         sample: draw next states from a Gaussian model's predicted distribution (MBPO does);
             False uses its mean. Deterministic models ignore it.
+        report: if given, ``report["nonfinite_dropped"]`` counts the transitions whose next
+            state or reward was NaN or infinite. Such a transition is never returned (it would
+            poison the agent's buffer) and its rollout stops there.
 
     Returns:
         dict of tensors, N <= B * length rows ordered step by step (all step-0 transitions,
@@ -173,8 +177,13 @@ def branch_rollouts(
                 f"branch_rollouts: task.reward / task.terminated must return shape ({obs.shape[0]},), "
                 f"got {tuple(rew.shape)} and {tuple(term.shape)}"
             )
+        finite = torch.isfinite(next_obs).all(dim=1) & torch.isfinite(rew)
+        if not bool(finite.all()):
+            if report is not None:
+                report["nonfinite_dropped"] = report.get("nonfinite_dropped", 0) + int((~finite).sum())
+            obs, act, rew, next_obs, term = obs[finite], act[finite], rew[finite], next_obs[finite], term[finite]
         steps.append({"obs": obs, "act": act, "rew": rew, "next_obs": next_obs, "terminated": term})
-        obs = next_obs[~term]  # terminated rollouts stop here
+        obs = next_obs[~term]  # terminated (and diverged) rollouts stop here
     if not steps:
         return _empty(int(obs.shape[1]), int(act_dim or 0), obs.device, dtype)
     return {k: torch.cat([s[k] for s in steps]) for k in FIELDS}

@@ -506,7 +506,10 @@ class SACAgent:
             ]
         ).tolist()  # one device sync for all metrics
         keys = ("critic_loss", "actor_loss", "alpha", "entropy", "q_mean", "target_mean")
-        return dict(zip(keys, values, strict=True))
+        metrics = dict(zip(keys, values, strict=True))
+        if isinstance(actor_loss_v, float):   # no actor step yet (after a resume, say): nothing to report
+            del metrics["actor_loss"], metrics["entropy"]
+        return metrics
 
     @torch.no_grad()
     def soft_update_targets(self, tau: float | None = None) -> None:

@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from mbrl_lib.data import collect_episodes, make_vector_env
-from mbrl_lib.experiments.config import ExperimentConfig
+from mbrl_lib.experiments.config import ConfigError, ExperimentConfig
 
 # Purposes of the per-iteration random streams: each (seed, iteration, purpose) gets its own,
 # so a resumed run draws exactly what an uninterrupted one would.
@@ -35,7 +35,7 @@ def resolve_device(name: str) -> torch.device:
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     device = torch.device(name)
     if device.type == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError(f"device={name!r} was asked for but torch sees no CUDA device; use device=cpu")
+        raise ConfigError(f"device={name!r} was asked for but torch sees no CUDA device; use device=cpu")
     return device
 
 
@@ -50,8 +50,11 @@ def check_env_id(env_id: str) -> None:
 
     if env_id not in gym.registry:
         known = sorted(k for k in gym.registry if k.startswith("mbrl_lib/"))
-        raise ValueError(f"env_id {env_id!r} is not a registered gymnasium id; ours are {known}")
-    get_task(env_id)  # raises with the list of ids that have batched reward functions
+        raise ConfigError(f"env_id {env_id!r} is not a registered gymnasium id; ours are {known}")
+    try:
+        get_task(env_id)  # raises with the list of ids that have batched reward functions
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
 
 
 @dataclass

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 import types
 import typing
 from dataclasses import dataclass, fields
@@ -223,6 +224,10 @@ def _coerce(key: str, value: Any) -> Any:
                 return value
             errors.append(" | ".join(repr(c) for c in get_args(option)))
             continue
+        if option in (int, float) and isinstance(value, str):
+            value = _number_from_text(value)      # "1e-4": YAML 1.1 reads it as a string
+        if option in (int, float) and isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{key} must be a finite number, got {value!r}")
         if option is bool:
             if isinstance(value, bool):
                 return value
@@ -239,6 +244,14 @@ def _coerce(key: str, value: Any) -> Any:
                 return value
         errors.append(option.__name__)
     raise ConfigError(f"{key} must be {' or '.join(errors)}, got {value!r} ({type(value).__name__})")
+
+
+def _number_from_text(text: str) -> Any:
+    """Every float spelling Python accepts (``1e-4``, ``5E3``, ``1.0e6``), else ``text``."""
+    try:
+        return float(text.strip().replace("_", ""))
+    except ValueError:
+        return text
 
 
 def _unknown_key_message(key: str) -> str:
@@ -272,6 +285,8 @@ def _load_raw(name_or_path: str | Path, seen: tuple[Path, ...] = ()) -> dict[str
     if not isinstance(data, dict):
         raise ConfigError(f"config {path} must be a mapping of keys to values")
     base = data.pop("base", None)
+    if base and Path(str(base)).suffix in (".yaml", ".yml") and not Path(str(base)).is_absolute():
+        base = path.parent / str(base)            # a relative base is relative to this file
     merged = _load_raw(base, seen + (path.resolve(),)) if base else {}
     for key in data:
         if key not in FIELD_TYPES:

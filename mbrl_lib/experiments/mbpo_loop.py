@@ -25,6 +25,7 @@ from mbrl_lib.agents.mbpo import ModelReplayBuffer, branch_rollouts, mixed_batch
 from mbrl_lib.agents.sac import SACAgent, SACConfig
 from mbrl_lib.data import RandomPolicy, ReplayBuffer, collect_episodes
 from mbrl_lib.envs import get_task
+from mbrl_lib.errors import NumericalError
 from mbrl_lib.experiments.budget import Budget
 from mbrl_lib.experiments.common import (
     Stopwatch,
@@ -121,18 +122,25 @@ def run_mbpo(cfg: ExperimentConfig, folder: RunFolder, device: torch.device,
         # -- 2. the dynamics model, on real data only
         dyn_loss = float("nan")
         if model is not None:
-            dyn_loss = fit_dynamics(cfg, model, real, it, losses)
+            try:
+                dyn_loss = fit_dynamics(cfg, model, real, it, losses)
+            except NumericalError as err:
+                raise NumericalError(
+                    f"{cfg.name}, iteration {it}: {err}. The run stopped; its folder keeps the checkpoint "
+                    f"of the last complete iteration. Try a smaller learning_rate (now {cfg.learning_rate:g}) "
+                    "in a fresh run folder") from err
         # -- 3. SAC updates on real + branched model data
         rng = np.random.default_rng(stream_seed(cfg.seed, it, "agent"))
         gen = torch_generator(stream_seed(cfg.seed, it, "agent"), device)
         sac_metrics: dict[str, list[float]] = {}
+        branched: dict[str, int] = {}
         bar = tqdm(range(cfg.sac_updates_per_iter), desc=f"iter {it} SAC", leave=False, disable=not cfg.progress)
         for u in bar:
             if imagined is not None and u % ROLLOUT_CHUNK == 0:
                 n_branch = min(ROLLOUT_CHUNK, cfg.sac_updates_per_iter - u) * cfg.mbpo_rollouts_per_update
                 start = torch.as_tensor(real.sample(n_branch, rng)["obs"], device=device)
                 with torch.no_grad():
-                    imagined.add(branch_rollouts(model, task, agent.act_tensor, start, k, gen))
+                    imagined.add(branch_rollouts(model, task, agent.act_tensor, start, k, gen, report=branched))
             if cfg.mbpo_real_ratio is None:  # one agent buffer holding both, as in the assignment
                 n_model = 0 if imagined is None else len(imagined)
                 ratio = len(real) / (len(real) + n_model)
@@ -140,6 +148,12 @@ def run_mbpo(cfg: ExperimentConfig, folder: RunFolder, device: torch.device,
                 ratio = cfg.mbpo_real_ratio
             batch = mixed_batch(real, imagined, cfg.sac_batch_size, ratio, rng, gen, device=device)
             for key, value in agent.update(batch).items():
+                if not np.isfinite(value):
+                    raise NumericalError(
+                        f"{cfg.name}, iteration {it}: SAC diverged at update {u + 1} of "
+                        f"{cfg.sac_updates_per_iter} ({key} = {value}). The run stopped; its folder "
+                        "keeps the checkpoint of the last complete iteration. Try a smaller "
+                        f"sac_learning_rate (now {cfg.sac_learning_rate:g}) in a fresh run folder")
                 sac_metrics.setdefault(key, []).append(value)
         # -- 4. evaluate the deterministic actor
         ev = evaluate(cfg, _StochasticActor(agent, deterministic=True), it, cfg.progress)
@@ -150,7 +164,8 @@ def run_mbpo(cfg: ExperimentConfig, folder: RunFolder, device: torch.device,
             train_return=float(res.episode_returns.mean()), buffer_size=len(real),
             iter_seconds=iter_clock.total, wall_seconds=clock.total,
             model_buffer_size=0 if imagined is None else len(imagined),
-            **{f"sac_{key}": float(np.nanmean(v[-100:])) for key, v in sac_metrics.items()
+            model_nonfinite_dropped=branched.get("nonfinite_dropped", 0),
+            **{f"sac_{key}": float(np.mean(v[-100:])) for key, v in sac_metrics.items()
                if key in ("critic_loss", "actor_loss", "alpha", "entropy", "q_mean")},
         )
         rows.append(row)

@@ -20,6 +20,7 @@ from tqdm.auto import tqdm
 
 from mbrl_lib.data import RandomPolicy, ReplayBuffer, collect_episodes
 from mbrl_lib.envs import get_task
+from mbrl_lib.errors import NumericalError
 from mbrl_lib.experiments.budget import Budget
 from mbrl_lib.experiments.common import (
     Stopwatch,
@@ -132,39 +133,14 @@ def run_mpc(cfg: ExperimentConfig, folder: RunFolder, device: torch.device,
     for it in outer:
         if not budget.allows(cfg, it, rows):
             break
-        iter_clock = Stopwatch()
-        # -- 1. data: random steps first, then steps of the current MPC policy (aggregation)
-        env = make_env(cfg, cfg.num_envs)
-        train_return = float("nan")
         try:
-            if it == 0:
-                policy = RandomPolicy(env.single_action_space, seed=stream_seed(cfg.seed, it, "collect"))
-                n_steps = cfg.initial_batch_size
-            else:
-                policy = build_mpc_policy(cfg, model, task, stream_seed(cfg.seed, it, "planner"))
-                n_steps = cfg.batch_size
-            if n_steps > 0:
-                res = collect_episodes(
-                    env, policy, num_steps=n_steps, seed=stream_seed(cfg.seed, it, "collect"),
-                    progress=cfg.progress, desc=f"iter {it} collect",
-                )
-                buffer.add_trajectory(res.transitions)
-                env_steps += res.num_steps
-                train_return = float(res.episode_returns.mean())
-        finally:
-            env.close()
-        collect_seconds = iter_clock.total
-        # -- 2. fit the normalizer on the whole buffer, then train (warm start from last iteration)
-        dyn_loss = fit_dynamics(cfg, model, buffer, it, losses)
-        # -- 3. evaluate MPC with the new model on fresh episodes
-        ev = evaluate(cfg, build_mpc_policy(cfg, model, task, stream_seed(cfg.seed, it, "eval")), it, cfg.progress)
-        row = metrics_row(
-            iteration=it, env_steps=env_steps, dynamics_loss=dyn_loss, eval_return=ev.mean,
-            eval_return_std=ev.std, eval_return_min=ev.min, eval_return_max=ev.max,
-            eval_ep_len=ev.mean_len, train_return=train_return,
-            buffer_size=len(buffer), iter_seconds=iter_clock.total, wall_seconds=clock.total,
-            collect_seconds=collect_seconds, eval_seconds=ev.seconds,
-        )
+            row = _iteration(cfg, it, model, task, buffer, losses, env_steps, clock)
+        except NumericalError as err:
+            raise NumericalError(
+                f"{cfg.name}, iteration {it}: {err}. The run stopped; its folder keeps the checkpoint "
+                f"of the last complete iteration. Try a smaller learning_rate (now {cfg.learning_rate:g}), "
+                "e.g. --set learning_rate=1e-4 in a fresh run folder") from err
+        env_steps = int(row["env_steps"])
         rows.append(row)
         # -- 4. checkpoint first (the resume point), then the human-readable logs
         folder.end_iteration(
@@ -175,11 +151,55 @@ def run_mpc(cfg: ExperimentConfig, folder: RunFolder, device: torch.device,
             },
             {"buffer": buffer}, rows, losses,
         )
-        outer.set_postfix(eval_return=f"{ev.mean:.1f}", loss=f"{dyn_loss:.3f}")
+        outer.set_postfix(eval_return=f"{row['eval_return']:.1f}", loss=f"{row['dynamics_loss']:.3f}")
         if not cfg.progress:
-            print(f"[{cfg.name}] iter {it}: eval_return {ev.mean:.2f} +- {ev.std:.2f}, "
-                  f"dynamics_loss {dyn_loss:.4f}, env_steps {env_steps}, {iter_clock.total:.0f} s")
+            print(f"[{cfg.name}] iter {it}: eval_return {row['eval_return']:.2f} +- {row['eval_return_std']:.2f}, "
+                  f"dynamics_loss {row['dynamics_loss']:.4f}, env_steps {env_steps}, {row['iter_seconds']:.0f} s")
     return rows
+
+
+def _iteration(cfg: ExperimentConfig, it: int, model: DynamicsModel, task, buffer: ReplayBuffer,
+               losses: list[tuple[int, int, float]], env_steps: int, clock: Stopwatch) -> dict:
+    """Steps 1-3 of one iteration (collect, fit, evaluate); returns its metrics row."""
+    iter_clock = Stopwatch()
+    # -- 1. data: random steps first, then steps of the current MPC policy (aggregation)
+    env = make_env(cfg, cfg.num_envs)
+    train_return = float("nan")
+    try:
+        if it == 0:
+            policy = RandomPolicy(env.single_action_space, seed=stream_seed(cfg.seed, it, "collect"))
+            n_steps = cfg.initial_batch_size
+        else:
+            policy = build_mpc_policy(cfg, model, task, stream_seed(cfg.seed, it, "planner"))
+            n_steps = cfg.batch_size
+        if n_steps > 0:
+            res = collect_episodes(
+                env, policy, num_steps=n_steps, seed=stream_seed(cfg.seed, it, "collect"),
+                progress=cfg.progress, desc=f"iter {it} collect",
+            )
+            buffer.add_trajectory(res.transitions)
+            env_steps += res.num_steps
+            train_return = float(res.episode_returns.mean())
+    finally:
+        env.close()
+    collect_seconds = iter_clock.total
+    # -- 2. fit the normalizer on the whole buffer, then train (warm start from last iteration)
+    dyn_loss = fit_dynamics(cfg, model, buffer, it, losses)
+    # -- 3. evaluate MPC with the new model on fresh episodes
+    eval_policy = build_mpc_policy(cfg, model, task, stream_seed(cfg.seed, it, "eval"))
+    ev = evaluate(cfg, eval_policy, it, cfg.progress)
+    # candidates whose imagined return was NaN or infinite (they never won; see Planner)
+    nonfinite = sum(p.planner.total_nonfinite for p in (policy, eval_policy) if isinstance(p, MPCPolicy))
+    if nonfinite:
+        warnings.warn(f"{cfg.name}, iteration {it}: {nonfinite} candidate returns were NaN or "
+                      "infinite and were ranked last; the model may be diverging", stacklevel=2)
+    return metrics_row(
+        iteration=it, env_steps=env_steps, dynamics_loss=dyn_loss, eval_return=ev.mean,
+        eval_return_std=ev.std, eval_return_min=ev.min, eval_return_max=ev.max,
+        eval_ep_len=ev.mean_len, train_return=train_return,
+        buffer_size=len(buffer), iter_seconds=iter_clock.total, wall_seconds=clock.total,
+        collect_seconds=collect_seconds, eval_seconds=ev.seconds, planning_nonfinite_returns=nonfinite,
+    )
 
 
 __all__ = ["run_mpc", "build_model", "build_mpc_policy", "fit_dynamics"]

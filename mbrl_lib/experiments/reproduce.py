@@ -101,7 +101,9 @@ def reproduce(results: str | Path = "results", only: str | None = None, seeds=(1
     deadline = None if hours is None else time.monotonic() + hours * 3600
     chosen = [e for e in EXPERIMENTS if only is None or fnmatch.fnmatch(e.label, f"*{only}*")]
     if not chosen:
-        raise ValueError(f"--only {only!r} matches none of {[e.label for e in EXPERIMENTS]}")
+        from mbrl_lib.experiments.config import ConfigError
+
+        raise ConfigError(f"--only {only!r} matches none of {[e.label for e in EXPERIMENTS]}")
     queue = [(exp, load_config(exp.config, list(exp.overrides) + list(extra)), seed)
              for exp in chosen for seed in seeds]
     for n, (exp, cfg, seed) in enumerate(queue):

@@ -18,6 +18,7 @@ from pathlib import Path
 import torch
 import yaml
 
+from mbrl_lib.errors import NumericalError
 from mbrl_lib.experiments.budget import Budget
 from mbrl_lib.experiments.common import check_env_id, resolve_device
 from mbrl_lib.experiments.config import ConfigError, ExperimentConfig, make_config, save_config
@@ -114,6 +115,9 @@ def run_experiment(
         stopped = "finished" if len(rows) >= cfg.num_iters else "budget"
     except KeyboardInterrupt:
         stopped = "interrupted"
+        raise
+    except NumericalError:
+        stopped = "diverged"
         raise
     finally:
         folder.close()

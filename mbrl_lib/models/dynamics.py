@@ -27,6 +27,7 @@ import torch
 from torch import Tensor, nn
 from tqdm.auto import tqdm
 
+from mbrl_lib.errors import NumericalError
 from mbrl_lib.models.ensemble import (
     ACTIVATIONS,
     EnsembleMLP,
@@ -708,6 +709,10 @@ class DynamicsModel(nn.Module):
                 xb = x_tr.index_select(0, flat).view(self.ensemble_size, batch_size, -1)
                 yb = y_tr.index_select(0, flat).view(self.ensemble_size, batch_size, -1)
                 total, per = self._member_losses(xb, yb)
+                if not bool(torch.isfinite(total)):   # before the step: the weights stay finite
+                    raise NumericalError(
+                        f"dynamics training diverged at step {step + 1} of {num_steps}: the loss is "
+                        f"{float(total)} (the weights are those before this step)")
                 self.optimizer.zero_grad(set_to_none=True)
                 total.backward()
                 self.optimizer.step()

@@ -17,6 +17,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from mbrl_lib.errors import NumericalError
+
 __all__ = ["Objective", "Planner"]
 
 Objective = Callable[[Tensor, Tensor], Tensor]
@@ -101,6 +103,12 @@ class Planner(ABC):
         # episodes have one (P,) bool; None until the first plan.
         self._memory: Tensor | None = None
         self._memory_valid: Tensor | None = None
+        self._active: Tensor | None = None
+        self.last_nonfinite = 0
+        """Candidate returns of active episodes that were NaN or infinite in the last
+        :meth:`plan` call (each counted once per evaluation); they never win."""
+        self.total_nonfinite = 0
+        """The same, summed over every call since the planner was built."""
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -163,16 +171,30 @@ class Planner(ABC):
             )
         return objective
 
-    @staticmethod
-    def _evaluate(objective: Objective, start_obs: Tensor, seqs: Tensor) -> Tensor:
+    def _evaluate(self, objective: Objective, start_obs: Tensor, seqs: Tensor) -> Tensor:
         returns = objective(start_obs, seqs)
         P, K = seqs.shape[:2]
         if not isinstance(returns, Tensor) or tuple(returns.shape) != (P, K):
             got = tuple(returns.shape) if isinstance(returns, Tensor) else type(returns).__name__
             raise ValueError(f"objective must return a (P, K) = ({P}, {K}) tensor, got {got}")
-        # A candidate whose imagined trajectory diverged (NaN return) must never win: argmax
-        # and topk would rank NaN above every number.
-        return torch.where(torch.isnan(returns), -torch.inf, returns)
+        # A candidate whose imagined trajectory diverged (NaN or infinite return) must never
+        # win: argmax and topk would rank NaN above every number. Inactive episodes score -inf
+        # by design (see ``plan``'s ``active``) and are not counted.
+        bad = ~torch.isfinite(returns)
+        if self._active is not None:
+            bad &= self._active[:, None]
+        n_bad = int(bad.sum())
+        if n_bad:
+            self.last_nonfinite += n_bad
+            self.total_nonfinite += n_bad
+            hopeless = bad.all(dim=1)
+            if bool(hopeless.any()):
+                rows = hopeless.nonzero().squeeze(1).tolist()
+                raise NumericalError(
+                    f"every one of the {K} candidate returns of episode(s) {rows} is NaN or infinite: "
+                    "the model's predictions diverged, so no action can be chosen")
+            returns = torch.where(bad, -torch.inf, returns)
+        return returns
 
     # ------------------------------------------------------------------ warm start
     def _shifted_memory(self, P: int, pad: Tensor | None) -> tuple[Tensor, Tensor] | None:
@@ -245,10 +267,12 @@ class Planner(ABC):
         """
         self._check_start_obs(start_obs)
         obj = self._resolve_objective(objective)
+        self._active, self.last_nonfinite = None, 0
         if active is not None:
             mask = _episode_mask("active", active, start_obs.shape[0], start_obs.device)
             if not bool(mask.all()):
                 obj = _masked_objective(obj, mask)
+                self._active = mask
         with torch.inference_mode():
             return self._plan(start_obs, obj)
 
