@@ -12,7 +12,6 @@ from mbrl_lib.agents import (
     SACAgent,
     SACConfig,
     branch_rollouts,
-    mbpo_update_step,
     mixed_batch,
 )
 from mbrl_lib.data import ReplayBuffer
@@ -230,51 +229,48 @@ def _agent(seed: int = 0) -> SACAgent:
     return SACAgent(OBS_DIM, ACT_DIM, [-1, -2], [1, 2], SACConfig(hidden_sizes=(16, 16), batch_size=32), seed=seed)
 
 
-def test_k_zero_is_model_free_sac():
-    agent, reference = _agent(), _agent()
-    model_buf = ModelReplayBuffer(OBS_DIM, ACT_DIM, 100)
+def test_without_model_data_a_batch_is_all_real_as_in_model_free_sac():
     real = _real_buffer()
-    m = mbpo_update_step(agent, None, None, real, model_buf, rollout_length=0, rollout_batch_size=50,
-                         real_ratio=0.05, rng=np.random.default_rng(0))
-    assert len(model_buf) == 0 and m["model_transitions"] == 0.0 and m["model_buffer_size"] == 0.0
-    # the same as a plain SAC update on a real batch drawn with the same rng
-    ref_batch = mixed_batch(real, None, 32, 1.0, np.random.default_rng(0))
-    ref = reference.update(ref_batch)
-    assert {k: m[k] for k in ref} == ref
+    empty = ModelReplayBuffer(OBS_DIM, ACT_DIM, 100)
+    for model_buf in (None, empty):
+        batch = mixed_batch(real, model_buf, 32, 0.05, np.random.default_rng(0))
+        ref = mixed_batch(real, None, 32, 1.0, np.random.default_rng(0))
+        assert all(torch.equal(batch[k], ref[k]) for k in ref)
 
 
-def test_update_step_branches_into_the_model_buffer_then_updates():
+def _branch_then_update(agent, model, model_buf, real, steps, device=None, generator=None):
+    """The MBPO inner step, as MBPO.iteration runs it: branch from real states, update SAC."""
+    for step in range(steps):
+        start = torch.as_tensor(real.sample(20, np.random.default_rng(step))["obs"], device=device)
+        with torch.no_grad():
+            model_buf.add(branch_rollouts(model, Task(), agent.act_tensor, start, 10, generator))
+        batch = mixed_batch(real, model_buf, 32, 0.5, np.random.default_rng(step), generator, device=device)
+        metrics = agent.update(batch)
+        assert len(model_buf) == 200 * (step + 1) and np.isfinite(metrics["critic_loss"])
+    return metrics
+
+
+def test_branching_fills_the_model_buffer_with_env_scale_actions_and_sac_learns_from_it():
     agent = _agent()
     model_buf = ModelReplayBuffer(OBS_DIM, ACT_DIM, 10_000)
-    model = ShiftModel([0.0, 0.5])
-    real = _real_buffer()
     before = [p.detach().clone() for p in agent.critic.parameters()]
-    for step in range(3):
-        m = mbpo_update_step(agent, model, Task(), real, model_buf, rollout_length=10, rollout_batch_size=20,
-                             real_ratio=0.5, rng=np.random.default_rng(step), generator=torch.Generator().manual_seed(step))
-        assert m["model_transitions"] == 200.0 and m["model_buffer_size"] == 200.0 * (step + 1)
-        assert {"critic_loss", "actor_loss", "alpha", "entropy", "q_mean"} <= set(m)
+    m = _branch_then_update(agent, ShiftModel([0.0, 0.5]), model_buf, _real_buffer(), 3,
+                            generator=torch.Generator().manual_seed(0))
+    assert {"critic_loss", "actor_loss", "alpha", "entropy", "q_mean"} <= set(m)
     assert all(not torch.equal(b, p) for b, p in zip(before, agent.critic.parameters(), strict=True))
     data = model_buf.all()
     assert torch.all(data["act"][:, 0].abs() <= 1.0) and torch.all(data["act"][:, 1].abs() <= 2.0)
     assert data["act"][:, 1].abs().max() > 1.0  # the agent's env-scale actions, not [-1, 1]
-    with pytest.raises(ValueError, match="needs a model"):
-        mbpo_update_step(agent, None, None, real, model_buf, rollout_length=1, rollout_batch_size=5,
-                         real_ratio=0.5, rng=np.random.default_rng(0))
 
 
 @pytest.mark.gpu
-def test_update_step_on_cuda():
+def test_branch_and_update_on_cuda():
     dev = torch.device("cuda")
     agent = SACAgent(OBS_DIM, ACT_DIM, [-1, -2], [1, 2], SACConfig(hidden_sizes=(16, 16), batch_size=32),
                      device=dev, seed=0)
     model_buf = ModelReplayBuffer(OBS_DIM, ACT_DIM, 1000, device=dev)
-    gen = torch.Generator(device=dev).manual_seed(0)
-    for step in range(3):
-        m = mbpo_update_step(agent, ShiftModel([0.0, 0.5], device="cuda"), Task(), _real_buffer(), model_buf,
-                             rollout_length=2, rollout_batch_size=10, real_ratio=0.5,
-                             rng=np.random.default_rng(step), generator=gen)
-        assert np.isfinite(m["critic_loss"]) and m["model_buffer_size"] == 20.0 * (step + 1)
+    _branch_then_update(agent, ShiftModel([0.0, 0.5], device="cuda"), model_buf, _real_buffer(), 3,
+                        device=dev, generator=torch.Generator(device=dev).manual_seed(0))
     assert model_buf.all()["obs"].device.type == "cuda"
     assert agent.act(np.zeros((4, OBS_DIM), np.float32)).shape == (4, ACT_DIM)
     resumed = SACAgent(OBS_DIM, ACT_DIM, [-1, -2], [1, 2], agent.config, device=dev, seed=1)

@@ -8,7 +8,6 @@ from mbrl_lib.agents.mbpo import (
     ROLLOUT_LENGTHS,
     ModelReplayBuffer,
     branch_rollouts,
-    mbpo_update_step,
     mixed_batch,
 )
 from mbrl_lib.agents.sac import QEnsemble, SACAgent, SACConfig, TanhGaussianActor, squashed_log_prob
@@ -23,5 +22,4 @@ __all__ = [
     "ModelReplayBuffer",
     "branch_rollouts",
     "mixed_batch",
-    "mbpo_update_step",
 ]

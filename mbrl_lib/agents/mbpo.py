@@ -15,8 +15,10 @@ model) lives in ``mbrl_lib.experiments``:
 
 * :func:`branch_rollouts`: B rollouts of length k at once through the ensemble;
 * :class:`ModelReplayBuffer`: a torch-side FIFO of model transitions;
-* :func:`mixed_batch`: a SAC batch drawn from real and model data;
-* :func:`mbpo_update_step`: one "branch, then update" step.
+* :func:`mixed_batch`: a SAC batch drawn from real and model data.
+
+The whole procedure, with these pieces in order, reads top to bottom in
+:meth:`mbrl_lib.experiments.mbpo_loop.MBPO.iteration`.
 
 The assignment (CS285 HW4, Problem 6) reads the rollout length k as the switch between three
 algorithms (:data:`ROLLOUT_LENGTHS`): k = 0 is model-free SAC (no model data; the model is not
@@ -26,13 +28,13 @@ even needed), k = 1 is Dyna-style (single-step model rollouts), k = 10 is MBPO.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor
 
-from mbrl_lib.agents.sac import SACAgent
+from mbrl_lib.planning.imagination import EnsembleModel, RewardTask
 
 __all__ = [
     "FIELDS",
@@ -40,31 +42,12 @@ __all__ = [
     "ModelReplayBuffer",
     "branch_rollouts",
     "mixed_batch",
-    "mbpo_update_step",
 ]
 
 FIELDS = ("obs", "act", "rew", "next_obs", "terminated")
 
 ROLLOUT_LENGTHS: dict[str, int] = {"sac": 0, "dyna": 1, "mbpo": 10}
 """The assignment's three settings as model rollout lengths k: model-free SAC, Dyna-style, MBPO."""
-
-
-class _MemberModel(Protocol):
-    """What :func:`branch_rollouts` needs from a dynamics model (``mbrl_lib.models.DynamicsModel``)."""
-
-    ensemble_size: int
-
-    def predict_members(
-        self, obs: Tensor, act: Tensor, sample: bool = False, generator: torch.Generator | None = None
-    ) -> Tensor: ...
-
-
-class _Task(Protocol):
-    """What :func:`branch_rollouts` needs from a task (``mbrl_lib.envs.TaskFunctions``)."""
-
-    def reward(self, obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor: ...
-
-    def terminated(self, obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor: ...
 
 
 def _empty(obs_dim: int, act_dim: int, device: torch.device | str | None, dtype: torch.dtype) -> dict[str, Tensor]:
@@ -78,7 +61,7 @@ def _empty(obs_dim: int, act_dim: int, device: torch.device | str | None, dtype:
 
 
 def _random_member_step(
-    model: _MemberModel, obs: Tensor, act: Tensor, sample: bool, generator: torch.Generator | None
+    model: EnsembleModel, obs: Tensor, act: Tensor, sample: bool, generator: torch.Generator | None
 ) -> Tensor:
     """Next states (n, obs_dim), each row predicted by a uniformly random ensemble member.
 
@@ -112,8 +95,8 @@ def _random_member_step(
 
 @torch.no_grad()
 def branch_rollouts(
-    model: _MemberModel,
-    task: _Task,
+    model: EnsembleModel,
+    task: RewardTask,
     actor_fn: Callable[[Tensor], Tensor],
     start_obs: Tensor,
     length: int,
@@ -345,55 +328,3 @@ def mixed_batch(
     if len(parts) == 1:
         return parts[0]
     return {k: torch.cat([p[k] for p in parts]) for k in FIELDS}
-
-
-def mbpo_update_step(
-    agent: SACAgent,
-    model: _MemberModel | None,
-    task: _Task | None,
-    real_buffer: Any,
-    model_buffer: ModelReplayBuffer | None,
-    *,
-    rollout_length: int,
-    rollout_batch_size: int,
-    real_ratio: float,
-    rng: np.random.Generator,
-    sac_batch_size: int | None = None,
-    generator: torch.Generator | None = None,
-    sample: bool = True,
-) -> dict[str, float]:
-    """One MBPO inner step: branch model rollouts into ``model_buffer``, then one SAC update.
-
-    1. If ``rollout_length > 0``: sample ``rollout_batch_size`` start states from ``real_buffer``,
-       roll the agent's current (stochastic) policy out ``rollout_length`` steps through ``model``
-       (:func:`branch_rollouts`) and add the transitions to ``model_buffer``.
-    2. Update SAC on :func:`mixed_batch` (``sac_batch_size``, default ``agent.config.batch_size``,
-       with ``real_ratio`` real data; all real while the model buffer is empty).
-
-    ``rollout_length = 0`` is model-free SAC: ``model``, ``task`` and ``model_buffer`` may be None.
-
-    Returns:
-        the agent's update metrics plus ``model_transitions`` (added in this step) and
-        ``model_buffer_size``.
-    """
-    if isinstance(rollout_length, bool) or not isinstance(rollout_length, (int, np.integer)) or rollout_length < 0:
-        raise ValueError(f"mbpo_update_step: rollout_length must be an int >= 0, got {rollout_length!r}")
-    added = 0
-    if rollout_length > 0 and rollout_batch_size > 0:
-        if model is None or task is None or model_buffer is None:
-            raise ValueError(
-                f"mbpo_update_step: rollout_length={rollout_length} > 0 needs a model, a task and a model_buffer"
-            )
-        start = real_buffer.sample(int(rollout_batch_size), rng)["obs"]
-        start = torch.as_tensor(start, device=getattr(model, "device", None), dtype=torch.float32)
-        rollouts = branch_rollouts(model, task, agent.act_tensor, start, int(rollout_length), generator, sample)
-        model_buffer.add(rollouts)
-        added = int(rollouts["obs"].shape[0])
-    batch_size = agent.config.batch_size if sac_batch_size is None else int(sac_batch_size)
-    batch = mixed_batch(
-        real_buffer, model_buffer, batch_size, real_ratio, rng, generator, device=agent.device
-    )
-    metrics = agent.update(batch)
-    metrics["model_transitions"] = float(added)
-    metrics["model_buffer_size"] = float(0 if model_buffer is None else len(model_buffer))
-    return metrics

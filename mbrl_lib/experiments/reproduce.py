@@ -93,40 +93,49 @@ def status(out: Path, num_iters: int) -> str:
 
 def reproduce(results: str | Path = "results", only: str | None = None, seeds=(1,), dry_run: bool = False,
               extra: tuple[str, ...] = (), hours: float | None = None) -> int:
-    """Run (or resume, or skip) every chosen experiment and seed; returns an exit code."""
-    from mbrl_lib.cli import main as mbrl_main
-    from mbrl_lib.experiments.config import load_config
+    """Run (or resume, or skip) every chosen experiment and seed; returns an exit code.
+
+    Each run is exactly what the printed ``mbrl run`` command would do (that command is what
+    its run_info.json records). A run that fails raises after naming itself on stderr.
+    """
+    from mbrl_lib.experiments.config import ConfigError, load_config
+    from mbrl_lib.experiments.runner import run_experiment
 
     results = Path(results)
     deadline = None if hours is None else time.monotonic() + hours * 3600
     chosen = [e for e in EXPERIMENTS if only is None or fnmatch.fnmatch(e.label, f"*{only}*")]
     if not chosen:
-        from mbrl_lib.experiments.config import ConfigError
-
         raise ConfigError(f"--only {only!r} matches none of {[e.label for e in EXPERIMENTS]}")
     queue = [(exp, load_config(exp.config, list(exp.overrides) + list(extra)), seed)
              for exp in chosen for seed in seeds]
+    resumable = [o for o in extra if o.split("=")[0] in RESUMABLE_KEYS]
     for n, (exp, cfg, seed) in enumerate(queue):
         out = results / exp.label / f"seed{seed}"
         state = status(out, cfg.num_iters)
-        args = command(exp, seed, results) + sum((["--set", o] for o in extra), [])
         if state == "partial":   # only the settings a resume may change carry over
-            args = ["mbrl", "run", "--resume", str(out), "--no-progress"] + sum(
-                (["--set", o] for o in extra if o.split("=")[0] in RESUMABLE_KEYS), [])
+            args = ["mbrl", "run", "--resume", str(out), "--no-progress"] + sum((["--set", o] for o in resumable), [])
+            run_cfg = load_config(out / "config.yaml", resumable + ["progress=false"])
+        else:
+            args = command(exp, seed, results) + sum((["--set", o] for o in extra), [])
+            run_cfg = load_config(exp.config, list(exp.overrides) + list(extra) + ["progress=false"], seed=seed)
         print(f"[{state:7s}] {shlex.join(args)}", flush=True)
         if dry_run or state == "done":
             continue
         args.append("--discard-checkpoint-when-done")
+        left = None
         if deadline is not None:
             left = (deadline - time.monotonic()) / 3600
             if left <= 0:
                 _left_over(queue[n:], results)
                 return 0
             args += ["--hours", f"{left:.4f}"]
-        rc = mbrl_main(args[1:])
-        if rc != 0:
-            print(f"{exp.label} seed {seed} failed (exit {rc}); stopping", file=sys.stderr)
-            return rc
+        try:
+            run_experiment(run_cfg, out, resume=state == "partial", command=shlex.join(args), hours=left,
+                           discard_checkpoint_when_done=True)
+        except BaseException:
+            print(f"reproduce: {exp.label} seed {seed} ({out}) did not finish; stopping the queue",
+                  file=sys.stderr)
+            raise
         if status(out, cfg.num_iters) != "done":     # the budget ran out inside this run
             _left_over(queue[n:], results)
             return 0

@@ -11,7 +11,7 @@ Layout of ``<out>/``::
     tb/                  TensorBoard events (``tensorboard --logdir <out>/tb``)
     checkpoints/000007/  state after iteration 7: state.pt, buffer.npz and MANIFEST.json
                          (size and SHA-256 of each file); the one before is kept as a fallback
-    plots/               PNG learning curves, redrawn after every iteration
+    plots/               PNG learning curves, redrawn after every iteration (by the loop)
 
 A checkpoint is written into a hidden temporary folder, every file fsynced, then published by
 one atomic rename to its numbered name. A folder with a numbered name is therefore complete,
@@ -146,15 +146,12 @@ class RunFolder:
 
     def end_iteration(self, state: dict[str, Any], buffers: dict[str, Any], rows: list[dict[str, Any]],
                       losses: list[tuple[int, int, float]]) -> None:
-        """Checkpoint first (the resume point), then the human-readable logs and plots."""
-        from mbrl_lib.experiments.plots import save_run_plots
-
+        """Checkpoint first (the resume point), then the human-readable logs."""
         self.save_checkpoint(int(state["iteration"]), state, buffers)
         self.write_metrics(rows)
         self.write_losses(losses)
         self.log_scalars(rows[-1])
         self.update_info(iterations_done=len(rows), tb_logged_iteration=int(rows[-1]["iteration"]))
-        save_run_plots(self.root)
 
     def catch_up_tensorboard(self, rows: list[dict[str, Any]]) -> None:
         """On resume: log the iterations a kill kept from reaching TensorBoard."""

@@ -712,7 +712,7 @@ class DynamicsModel(nn.Module):
                 if not bool(torch.isfinite(total)):   # before the step: the weights stay finite
                     raise NumericalError(
                         f"dynamics training diverged at step {step + 1} of {num_steps}: the loss is "
-                        f"{float(total)} (the weights are those before this step)")
+                        f"{float(total.detach())} (the weights are those before this step)")
                 self.optimizer.zero_grad(set_to_none=True)
                 total.backward()
                 self.optimizer.step()
