@@ -45,6 +45,7 @@ test: $(STAMP)
 	$(MAKE) test-browser
 
 test-unit: $(STAMP)
+	$(VENV)/bin/ruff check mbrl_lib tests benchmarks book/media
 	$(VENV)/bin/pytest -q -p no:cacheprovider tests
 
 test-notebooks: $(STAMP)

@@ -43,6 +43,9 @@ sphinx:
     suppress_warnings: ["mystnb.unknown_mime_type"]
     nb_render_image_options: {}
     nb_merge_streams: true
+    # Markdown that a cell outputs (the results tables) is parsed as MyST, which has tables;
+    # the default CommonMark has none and printed them as one paragraph of "|".
+    nb_render_markdown_format: myst
     # Offline reading: MathJax and the widget scripts are served from the book's own files
     # (book/_vendor/, copied to _build/html/; see the README.md files there), not from CDNs.
     # Paths are relative to _static. Not under _static: Jupyter Book would add every .js there

@@ -139,7 +139,7 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, monkeypatch):
 
 def test_resume_refuses_a_changed_config(tmp_path):
     run_experiment(tiny(), tmp_path / "run")
-    with pytest.raises(ValueError, match="differs from the stored one"):
+    with pytest.raises(ValueError, match="differs from the one the run started with .*mpc_horizon.*fresh folder"):
         run_experiment(tiny(extra=["mpc_horizon=4"]), tmp_path / "run", resume=True)
 
 

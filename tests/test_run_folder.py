@@ -150,16 +150,23 @@ def test_a_new_run_never_writes_into_a_folder_that_holds_one(tmp_path, present):
     assert (out / present).read_text() == "kept\n" and sorted(p.name for p in out.iterdir()) == [present]
 
 
-def test_an_edited_config_is_refused_on_resume(tmp_path, monkeypatch):
+def budget_stopped_run(tmp_path, monkeypatch):
+    """A run folder stopped by its time budget after iteration 0 (the budget is restored)."""
     out = tmp_path / "run"
     stop_after(monkeypatch, 1)
     run_experiment(tiny(), out, hours=1.0)
+    monkeypatch.undo()
+    return out
+
+
+def test_an_edited_config_is_refused_on_resume(tmp_path, monkeypatch):
+    out = budget_stopped_run(tmp_path, monkeypatch)
     cfg = yaml.safe_load((out / "config.yaml").read_text())
     cfg["mpc_horizon"] = 5
     (out / "config.yaml").write_text(yaml.safe_dump(cfg))
     from mbrl_lib.experiments import ConfigError
 
-    with pytest.raises(ConfigError, match="config.yaml was edited after the run started"):
+    with pytest.raises(ConfigError, match="differs from the one the run started with .config.yaml was edited.*fresh folder"):
         run_experiment(load_config(out / "config.yaml"), out, resume=True)
 
 
@@ -215,9 +222,7 @@ def test_report_marks_runs_made_on_a_previous_task_and_lists_unfinished_ones(tmp
 def test_a_resume_on_a_redefined_task_is_refused(tmp_path, monkeypatch):
     from mbrl_lib.experiments import ConfigError
 
-    out = tmp_path / "run"
-    stop_after(monkeypatch, 1)
-    run_experiment(tiny(), out, hours=1.0)
+    out = budget_stopped_run(tmp_path, monkeypatch)
     info = json.loads((out / "run_info.json").read_text())
     info["task_revision"] = 1
     (out / "run_info.json").write_text(json.dumps(info))

@@ -47,9 +47,10 @@ import mbrl_lib  # noqa: E402,F401  (registers the mbrl_lib/... environment ids)
 from mbrl_lib.data import RandomPolicy, ReplayBuffer, collect_episodes, make_vector_env  # noqa: E402
 from mbrl_lib.envs import get_task  # noqa: E402
 from mbrl_lib.experiments import load_config  # noqa: E402
-from mbrl_lib.experiments.common import stream_seed, torch_generator  # noqa: E402
+from mbrl_lib.experiments.common import stream_seed  # noqa: E402
 from mbrl_lib.experiments.config import ExperimentConfig  # noqa: E402
-from mbrl_lib.experiments.mpc_loop import build_model, build_mpc_policy  # noqa: E402
+from mbrl_lib.experiments.model_fit import build_model, fit_dynamics  # noqa: E402
+from mbrl_lib.experiments.mpc_loop import build_mpc_policy  # noqa: E402
 from mbrl_lib.models import DynamicsModel  # noqa: E402
 from mbrl_lib.planning import MPCPolicy  # noqa: E402
 
@@ -122,19 +123,6 @@ def collect_random(cfg: ExperimentConfig, num_steps: int, buffer: ReplayBuffer) 
     buffer.add_trajectory(res.transitions)
 
 
-def fit(model: DynamicsModel, buffer: ReplayBuffer, cfg: ExperimentConfig, iteration: int) -> float:
-    """Refit the normalizer on the whole buffer, then train (Algorithm 1, step 2)."""
-    data = buffer.all()
-    model.update_normalizer(data["obs"], data["act"], data["next_obs"])
-    result = model.train_steps(
-        data,
-        num_steps=cfg.num_agent_train_steps_per_iter,
-        batch_size=cfg.train_batch_size,
-        generator=torch_generator(stream_seed(cfg.seed, iteration, "model"), model.device),
-    )
-    return float(np.mean(result.losses[-10:]))
-
-
 def save_gif(path: Path, frames: list[np.ndarray], fps: float, colors: int | None = None) -> int:
     """Write an endlessly looping GIF; returns its size in bytes (fails above 2 MB).
 
@@ -183,7 +171,7 @@ def make_obstacles_gif(seed: int, out: Path, num_sequences: int = 500, num_drawn
     buffer = ReplayBuffer(task.obs_dim, task.act_dim, cfg.initial_batch_size + 1000)
     collect_random(cfg, cfg.initial_batch_size, buffer)
     model = build_model(cfg, task.obs_dim, task.act_dim, torch.device("cpu"))
-    loss = fit(model, buffer, cfg, 0)
+    loss = fit_dynamics(cfg, model, buffer, 0, [])
 
     policy = build_mpc_policy(cfg, model, task, stream_seed(cfg.seed, 0, "eval"))
     recorder = record_planner_calls(policy)
@@ -290,7 +278,7 @@ def make_cheetah_gif(seed: int, out: Path, num_steps: int = 300, every: int = 3,
     buffer = ReplayBuffer(task.obs_dim, task.act_dim, random_steps + 1000)
     collect_random(cfg, random_steps, buffer)
     model = build_model(cfg, task.obs_dim, task.act_dim, torch.device("cpu"))
-    loss = fit(model, buffer, cfg, 0)
+    loss = fit_dynamics(cfg, model, buffer, 0, [])
 
     policy = build_mpc_policy(cfg, model, task, stream_seed(cfg.seed, 0, "eval"))
     env = gym.make(cfg.env_id, render_mode="rgb_array", width=320, height=240)

@@ -24,6 +24,8 @@ from mbrl_lib.experiments.common import check_env_id, resolve_device
 from mbrl_lib.experiments.config import ConfigError, ExperimentConfig, make_config, save_config
 from mbrl_lib.experiments.run_folder import RunFolder, code_version, config_digest
 
+KEEPS_ITS_CONFIG = "a run keeps its config to the end: start a new run in a fresh folder"
+
 
 def default_out_dir(cfg: ExperimentConfig) -> Path:
     return Path("runs") / cfg.name / f"seed{cfg.seed}"
@@ -54,9 +56,9 @@ def run_experiment(
         stored_digest = folder.read_info().get("config_sha256")
         if stored_digest and stored_digest != config_digest(folder.config_path):
             raise ConfigError(
-                f"--resume {out}: config.yaml was edited after the run started (its SHA-256 differs "
-                "from the one in run_info.json); a run keeps its config to the end: restore the "
-                "file, or start a new run in a fresh folder")
+                f"--resume {out}: the config differs from the one the run started with (config.yaml "
+                "was edited after the run started: its SHA-256 differs from the one in run_info.json); "
+                f"{KEEPS_ITS_CONFIG}")
         stored = make_config(yaml.safe_load(folder.config_path.read_text()))
         from mbrl_lib.envs import task_revision
 
@@ -69,8 +71,8 @@ def run_experiment(
         differs = {k: (v, getattr(cfg, k)) for k, v in stored.to_dict().items()
                    if getattr(cfg, k) != v and k not in ("progress", "num_threads", "device")}
         if differs:
-            raise ConfigError(f"--resume {out}: the config differs from the stored one in {differs}; "
-                              "a run keeps its config to the end: start a new run in a fresh folder")
+            raise ConfigError(f"--resume {out}: the config differs from the one the run started with "
+                              f"(in {differs}); {KEEPS_ITS_CONFIG}")
         stored.progress, stored.num_threads, stored.device = cfg.progress, cfg.num_threads, cfg.device
         cfg = stored
     # every check that can fail runs before any data is collected
