@@ -360,7 +360,7 @@ def provenance(run: str | Path) -> Provenance:
 
 def provenance_table(results: str | Path = "results") -> str:
     """A markdown table: per finished run, its commits, machines and what changed since."""
-    lines = ["| run | commit(s) | machine(s) | library code changed since |", "| --- | --- | --- | --- |"]
+    lines = ["| run | commit(s) | machine(s) | code changed since |", "| --- | --- | --- | --- |"]
     for run in run_dirs(results):
         p = provenance(run)
         commits = ", ".join(c[:8] for c in p.commits) + (" (uncommitted changes)" if p.dirty else "")
@@ -433,7 +433,7 @@ def write_report(results: str | Path = "results", details: bool = False) -> str:
     if not summaries:
         return f"No runs under {results}/ yet (expected {results}/<experiment>/seed<N>/metrics.csv)."
     lines = [
-        "| experiment | expected (assignment) | ours: final eval return | ours: best | seeds | env steps | wall time | verdict |",
+        "| experiment | the assignment expects | final return | best | seeds | env steps | wall time | verdict |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for s in summaries:
