@@ -4,7 +4,10 @@
     mbrl run [CONFIG] --resume DIR [--hours H]                      continue an interrupted run
     mbrl plot DIR [DIR ...] [--metric eval_return] [--output FILE]  learning curves of run folders
     mbrl report RESULTS_DIR [--output FILE]                         results table vs expectations
-    mbrl reproduce [--only NAME] [--seeds 1,2,3] [--hours H] [--dry-run]   every full-scale run into results/
+    mbrl reproduce [--only NAME] [--seeds 1,2,3] [--hours H] [--engine local|ray] [--dry-run]
+                                                                    every full-scale run into results/
+    mbrl sweep CONFIG --seeds 1 2 3 [--grid key=v1,v2]... [--set key=value]... --out DIR
+               [--engine local|ray] [--address ADDRESS] [--cpus-per-run N]   seeds x grid, one folder each
     mbrl configs                                                    list the shipped configs
 
 CONFIG is a YAML path or the name of a shipped config (``mbrl configs`` lists them).
@@ -58,9 +61,46 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("--hours", type=_hours, default=None, metavar="H",
                      help="time budget for the whole queue: each run stops at an iteration boundary")
     rep.add_argument("--dry-run", action="store_true", help="print the commands and their state only")
+    _engine_arguments(rep)
+
+    sweep = sub.add_parser("sweep", help="the cross product of seeds and grid values, here or on a Ray cluster")
+    sweep.add_argument("config", help="shipped config name or YAML path")
+    sweep.add_argument("--seeds", type=int, nargs="+", required=True, metavar="N", help="seeds, e.g. --seeds 1 2 3")
+    sweep.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
+                       help="a config key and its values (repeat for more keys: their cross product)")
+    sweep.add_argument("--set", dest="overrides", action="extend", nargs="+", default=[], metavar="KEY=VALUE",
+                       help="overrides for every run")
+    sweep.add_argument("--out", required=True, help="folder for the run folders (shared storage for a cluster)")
+    sweep.add_argument("--hours", type=_hours, default=None, metavar="H",
+                       help="time budget of each run: it stops at an iteration boundary, resumable")
+    _engine_arguments(sweep)
 
     sub.add_parser("configs", help="list the shipped configs")
     return p
+
+
+def _engine_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="local: one run after another in this process; ray: one Ray task per run")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster to join (e.g. auto, or HEAD:6379); default: start a local Ray")
+    p.add_argument("--cpus-per-run", type=int, default=1, metavar="N",
+                   help="CPUs Ray reserves for each run (and its torch threads, unless --set num_threads)")
+
+
+def _sweep(args) -> int:
+    from mbrl_lib.experiments.report import write_report
+    from mbrl_lib.experiments.sweep import expand, parse_grid, run_sweep, summary_table
+
+    overrides = list(args.overrides)
+    if args.engine == "ray" and not any(o.startswith("num_threads=") for o in overrides):
+        overrides.append(f"num_threads={args.cpus_per_run}")
+    specs = expand(args.config, args.seeds, parse_grid(args.grid), overrides, args.out)
+    print(f"sweep: {len(specs)} runs into {args.out} ({args.engine})", flush=True)
+    outcomes = run_sweep(specs, args.engine, args.address, args.cpus_per_run, args.hours)
+    print("\n" + summary_table(outcomes))
+    print(write_report(args.out))
+    return 1 if any(o.state == "failed" for o in outcomes) else 0
 
 
 def _hours(text: str) -> float:
@@ -170,7 +210,10 @@ def main(argv: list[str] | None = None) -> int:
             from mbrl_lib.experiments.reproduce import reproduce
 
             seeds = tuple(int(x) for x in args.seeds.split(","))
-            return reproduce(args.results, args.only, seeds, args.dry_run, tuple(args.overrides), args.hours)
+            return reproduce(args.results, args.only, seeds, args.dry_run, tuple(args.overrides), args.hours,
+                             args.engine, args.address, args.cpus_per_run)
+        if args.command == "sweep":
+            return _sweep(args)
         if args.command == "configs":
             from mbrl_lib.experiments.config import shipped_configs
 

@@ -6,7 +6,8 @@ finished is skipped. ``--only PATTERN`` restricts to experiment names containing
 ``--dry-run`` prints the commands. Runs are sequential on purpose: two torch jobs side by side
 on a small machine slow each other down far more than twice.
 
-``--hours H`` is a budget for the whole queue: each run gets what is left of it and stops at
+``--engine ray`` sends the queue to a Ray cluster, one task per run (see
+:mod:`mbrl_lib.experiments.sweep`). ``--hours H`` is a budget for the whole queue: each run gets what is left of it and stops at
 the last iteration boundary that fits, keeping one verified checkpoint in its folder. Commit
 that folder and the next ``mbrl reproduce``, from any clone on any machine, continues it. A
 run that finishes drops its checkpoints, so that results/ keeps only logs of finished runs.
@@ -20,6 +21,16 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from mbrl_lib.experiments.sweep import (
+    RESUMABLE_KEYS,
+    RunSpec,
+    load_spec_config,
+    run_spec,
+    run_sweep,
+    status,
+    summary_table,
+)
 
 
 @dataclass(frozen=True)
@@ -69,84 +80,79 @@ EXPERIMENTS: list[Experiment] = [
 ]
 
 
-RESUMABLE_KEYS = ("num_threads", "device", "progress")
-"""Config keys that may differ between the segments of one run (they do not change results)."""
-
-
-def command(exp: Experiment, seed: int, results: Path) -> list[str]:
-    out = results / exp.label / f"seed{seed}"
-    args = ["mbrl", "run", exp.config, "--seed", str(seed), "--out", str(out), "--no-progress"]
-    for o in exp.overrides:
-        args += ["--set", o]
-    return args
-
-
-def status(out: Path, num_iters: int) -> str:
-    """``missing``, ``partial`` (resumable) or ``done``."""
-    from mbrl_lib.experiments.run_folder import RunFolder, read_metrics
-
-    if not RunFolder(out).holds_run():
-        return "missing"
-    rows = read_metrics(out / "metrics.csv") if (out / "metrics.csv").exists() else []
-    return "done" if len(rows) >= num_iters else "partial"
-
-
-def reproduce(results: str | Path = "results", only: str | None = None, seeds=(1,), dry_run: bool = False,
-              extra: tuple[str, ...] = (), hours: float | None = None) -> int:
-    """Run (or resume, or skip) every chosen experiment and seed; returns an exit code.
-
-    Each run is exactly what the printed ``mbrl run`` command would do (that command is what
-    its run_info.json records). A run that fails raises after naming itself on stderr.
-    """
+def specs(results: str | Path = "results", only: str | None = None, seeds=(1,),
+          extra: tuple[str, ...] = ()) -> list[RunSpec]:
+    """The queue as :class:`~mbrl_lib.experiments.sweep.RunSpec` s, every config checked first."""
     from mbrl_lib.experiments.config import ConfigError, load_config
-    from mbrl_lib.experiments.runner import run_experiment
 
-    results = Path(results)
-    deadline = None if hours is None else time.monotonic() + hours * 3600
     chosen = [e for e in EXPERIMENTS if only is None or fnmatch.fnmatch(e.label, f"*{only}*")]
     if not chosen:
         raise ConfigError(f"--only {only!r} matches none of {[e.label for e in EXPERIMENTS]}")
-    queue = [(exp, load_config(exp.config, list(exp.overrides) + list(extra)), seed)
-             for exp in chosen for seed in seeds]
-    resumable = [o for o in extra if o.split("=")[0] in RESUMABLE_KEYS]
-    for n, (exp, cfg, seed) in enumerate(queue):
-        out = results / exp.label / f"seed{seed}"
-        state = status(out, cfg.num_iters)
-        if state == "partial":   # only the settings a resume may change carry over
-            args = ["mbrl", "run", "--resume", str(out), "--no-progress"] + sum((["--set", o] for o in resumable), [])
-            run_cfg = load_config(out / "config.yaml", resumable + ["progress=false"])
-        else:
-            args = command(exp, seed, results) + sum((["--set", o] for o in extra), [])
-            run_cfg = load_config(exp.config, list(exp.overrides) + list(extra) + ["progress=false"], seed=seed)
+    resumable = tuple(o for o in extra if o.split("=")[0] in RESUMABLE_KEYS)
+    queue = []
+    for exp in chosen:
+        load_config(exp.config, list(exp.overrides) + list(extra))     # a bad key stops here
+        queue += [RunSpec(exp.label, exp.config, tuple(exp.overrides) + tuple(extra), int(seed), str(results),
+                          resumable) for seed in seeds]
+    return queue
+
+
+def command(exp: Experiment, seed: int, results: Path) -> list[str]:
+    """The ``mbrl run`` command that makes one run of the queue from scratch."""
+    return RunSpec(exp.label, exp.config, tuple(exp.overrides), seed, str(results)).command()
+
+
+def reproduce(results: str | Path = "results", only: str | None = None, seeds=(1,), dry_run: bool = False,
+              extra: tuple[str, ...] = (), hours: float | None = None, engine: str = "local",
+              address: str | None = None, cpus_per_run: int = 1) -> int:
+    """Run (or resume, or skip) every chosen experiment and seed; returns an exit code.
+
+    Each run is exactly what the printed ``mbrl run`` command would do (that command is what
+    its run_info.json records). Locally the queue runs one run after another and stops at a
+    failure (naming the run); with ``engine="ray"`` every run is a Ray task
+    (:mod:`mbrl_lib.experiments.sweep`), failures are reported and the others go on.
+    """
+    results = Path(results)
+    if engine == "ray" and not any(o.startswith("num_threads=") for o in extra):
+        extra = (*extra, f"num_threads={cpus_per_run}")    # one torch thread per CPU Ray gives a run
+    queue = specs(results, only, seeds, extra)
+    deadline = None if hours is None else time.monotonic() + hours * 3600
+    for spec in queue:
+        state = status(spec.out, load_spec_config(spec).num_iters)
+        args = spec.resume_command() if state == "partial" else spec.command()
         print(f"[{state:7s}] {shlex.join(args)}", flush=True)
-        if dry_run or state == "done":
+    if dry_run:
+        return 0
+    if engine != "local":
+        outcomes = run_sweep(queue, engine, address, cpus_per_run, hours)
+        print(summary_table(outcomes))
+        return 1 if any(o.state == "failed" for o in outcomes) else 0
+    for n, spec in enumerate(queue):
+        if status(spec.out, load_spec_config(spec).num_iters) == "done":
             continue
-        args.append("--discard-checkpoint-when-done")
         left = None
         if deadline is not None:
             left = (deadline - time.monotonic()) / 3600
             if left <= 0:
-                _left_over(queue[n:], results)
+                _left_over(queue[n:])
                 return 0
-            args += ["--hours", f"{left:.4f}"]
         try:
-            run_experiment(run_cfg, out, resume=state == "partial", command=shlex.join(args), hours=left,
-                           discard_checkpoint_when_done=True)
+            outcome = run_spec(spec, left)
         except BaseException:
-            print(f"reproduce: {exp.label} seed {seed} ({out}) did not finish; stopping the queue",
+            print(f"reproduce: {spec.label} seed {spec.seed} ({spec.out}) did not finish; stopping the queue",
                   file=sys.stderr)
             raise
-        if status(out, cfg.num_iters) != "done":     # the budget ran out inside this run
-            _left_over(queue[n:], results)
+        if outcome.state != "finished":     # the budget ran out inside this run
+            _left_over(queue[n:])
             return 0
     return 0
 
 
-def _left_over(queue, results: Path) -> None:
+def _left_over(queue: list[RunSpec]) -> None:
     """Say what the budget left undone and how to go on."""
     print("the time budget is spent; not finished:", file=sys.stderr)
-    for exp, cfg, seed in queue:
-        out = results / exp.label / f"seed{seed}"
-        print(f"  {exp.label} seed {seed}: {status(out, cfg.num_iters)}", file=sys.stderr)
+    for spec in queue:
+        print(f"  {spec.label} seed {spec.seed}: {status(spec.out, load_spec_config(spec).num_iters)}",
+              file=sys.stderr)
     print("commit the run folders (an unfinished one keeps its newest checkpoint) and run "
           "mbrl reproduce again to continue", file=sys.stderr)
