@@ -21,5 +21,6 @@ parts:
       - file: notebooks/07_results
   - caption: Reference
     chapters:
+      - file: book/sweeps
       - file: book/glossary
       - file: book/bibliography
