@@ -250,3 +250,16 @@ def test_iteration_statistics_are_those_of_the_evaluation_episodes(tmp_path, mon
         assert row["std"] == pytest.approx(returns.std(), abs=1e-4)
         assert row["min"] == pytest.approx(returns.min(), abs=1e-4)
         assert row["max"] == pytest.approx(returns.max(), abs=1e-4)
+
+
+def test_experiment_one_is_its_own_row_also_while_its_run_goes_on(tmp_path, monkeypatch):
+    from mbrl_lib.experiments.report import write_report
+
+    out = tmp_path / "halfcheetah_multi_iter" / "seed1"
+    stop_after(monkeypatch, 1)
+    cfg = load_config("halfcheetah_multi_iter", TINY + ["num_iters=3"])
+    rows = run_experiment(cfg, out, hours=1.0)
+    assert len(rows) == 1
+    row = next(line for line in write_report(tmp_path).splitlines() if "iteration 0" in line)
+    assert row.startswith("| halfcheetah_multi_iter, iteration 0 (random data only")
+    assert f"{rows[0]['eval_return']:.1f}" in row and "(no target)" in row

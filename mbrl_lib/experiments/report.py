@@ -412,8 +412,10 @@ def unfinished_table(results: str | Path = "results") -> str:
 
 def _experiment_one_row(results: str | Path) -> str | None:
     """The first assignment's experiment 1 (a model of random data alone, with MPC, on the
-    cheetah) is iteration 0 of halfcheetah_multi_iter: its own row."""
-    runs = _runs_by_experiment(results).get("halfcheetah_multi_iter", [])
+    cheetah) is iteration 0 of halfcheetah_multi_iter: its own row, from every run that has
+    finished that iteration (a run still going on has its iteration 0 complete too)."""
+    runs = [p.parent for p in sorted(Path(results).glob("halfcheetah_multi_iter/seed*/metrics.csv"))
+            if read_metrics(p)]
     if not runs:
         return None
     firsts = [read_metrics(r / "metrics.csv")[0] for r in runs]
@@ -430,7 +432,7 @@ def write_report(results: str | Path = "results", details: bool = False) -> str:
     changed since) and the per-iteration evaluation statistics of every MPC experiment.
     """
     summaries = summarize(results)
-    if not summaries:
+    if not summaries and _experiment_one_row(results) is None:
         return f"No runs under {results}/ yet (expected {results}/<experiment>/seed<N>/metrics.csv)."
     lines = [
         "| experiment | the assignment expects | final return | best | seeds | env steps | wall time | verdict |",
@@ -449,6 +451,9 @@ def write_report(results: str | Path = "results", details: bool = False) -> str:
         )
         if s.experiment == "halfcheetah_multi_iter" and (row := _experiment_one_row(results)):
             lines.append(row)
+    if not any(s.experiment == "halfcheetah_multi_iter" for s in summaries) and (
+            row := _experiment_one_row(results)):
+        lines.append(row)
     caveats = [(s.experiment, s.expectation.caveat) for s in summaries
                if s.expectation and s.expectation.caveat]
     for experiment, caveat in caveats:
