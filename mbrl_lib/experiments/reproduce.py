@@ -117,8 +117,8 @@ def reproduce(results: str | Path = "results", only: str | None = None, seeds=(1
         extra = (*extra, f"num_threads={cpus_per_run}")    # one torch thread per CPU Ray gives a run
     queue = specs(results, only, seeds, extra)
     deadline = None if hours is None else time.monotonic() + hours * 3600
-    for spec in queue:
-        state = status(spec.out, load_spec_config(spec).num_iters)
+    states = [status(spec.out, load_spec_config(spec).num_iters) for spec in queue]
+    for spec, state in zip(queue, states, strict=True):
         args = spec.resume_command() if state == "partial" else spec.command()
         print(f"[{state:7s}] {shlex.join(args)}", flush=True)
     if dry_run:
@@ -127,8 +127,8 @@ def reproduce(results: str | Path = "results", only: str | None = None, seeds=(1
         outcomes = run_sweep(queue, engine, address, cpus_per_run, hours)
         print(summary_table(outcomes))
         return 1 if any(o.state == "failed" for o in outcomes) else 0
-    for n, spec in enumerate(queue):
-        if status(spec.out, load_spec_config(spec).num_iters) == "done":
+    for n, (spec, state) in enumerate(zip(queue, states, strict=True)):
+        if state == "done":      # only the run that is running changes its state
             continue
         left = None
         if deadline is not None:
