@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from mbrl_lib.hardware import cpu_features, cpu_model
+from mbrl_lib.hardware import cpu_features, cpu_model, native_bf16_matmul
 from mbrl_lib.models import DynamicsModel, EnsembleMLP
 
 THREADS = 2
@@ -151,20 +151,26 @@ def main() -> None:
         variants.update(group)
         flops.update({k: mlp_flops(e, rows, sizes) for k in group})
 
-    # ---- bf16 inference ------------------------------------------------------------------
-    model16 = dynamics_model(3, torch.bfloat16)
-    obs3, act3 = torch.randn(3, ROWS, OBS), torch.randn(3, ROWS, ACT)
-    loop16 = loop_members(3, sizes, torch.bfloat16)
-    x16 = torch.randn(3, ROWS, OBS + ACT).bfloat16()
+    # ---- bf16 inference, only where the CPU has native bf16 matmuls ----------------------
+    bf16 = native_bf16_matmul()
+    if not bf16:
+        del variants["mm bf16 4096x256x256"]
+        print("bfloat16: skipped, this CPU has neither AMX nor AVX512-BF16 (bf16 matmuls run up to "
+              "100x slower than fp32 here)")
+    else:
+        model16 = dynamics_model(3, torch.bfloat16)
+        obs3, act3 = torch.randn(3, ROWS, OBS), torch.randn(3, ROWS, ACT)
+        loop16 = loop_members(3, sizes, torch.bfloat16)
+        x16 = torch.randn(3, ROWS, OBS + ACT).bfloat16()
 
-    def loop_bf16():
-        with torch.no_grad():
-            return [m(x16[i]) for i, m in enumerate(loop16)]
+        def loop_bf16():
+            with torch.no_grad():
+                return [m(x16[i]) for i, m in enumerate(loop16)]
 
-    variants["predict_members bf16 E=3"] = (lambda: model16.predict_members(obs3, act3), 5)
-    variants["loop fwd bf16 E=3"] = (loop_bf16, 5)
-    for k in ("predict_members bf16 E=3", "loop fwd bf16 E=3"):
-        flops[k] = mlp_flops(3, ROWS, sizes)
+        variants["predict_members bf16 E=3"] = (lambda: model16.predict_members(obs3, act3), 5)
+        variants["loop fwd bf16 E=3"] = (loop_bf16, 5)
+        for k in ("predict_members bf16 E=3", "loop fwd bf16 E=3"):
+            flops[k] = mlp_flops(3, ROWS, sizes)
 
     # ---- one training step: 3 members x 512 rows, forward + backward + Adam ------------
     trainer = DynamicsModel(OBS, ACT, 3, (HIDDEN, HIDDEN), seed=0)
@@ -217,8 +223,9 @@ def main() -> None:
         tag = f"E={e} N={SMALL_ROWS}"
         print(f"  {tag}: EnsembleMLP.forward {t[f'loop fwd {tag}'] / t[f'fused EnsembleMLP fwd {tag}']:.2f}, "
               f"predict_members {t[f'loop fwd {tag}'] / t[f'predict_members {tag}']:.2f}")
-    print(f"  bf16 speed-up of predict_members E=3 (fp32 / bf16 time): "
-          f"{t['predict_members E=3'] / t['predict_members bf16 E=3']:.2f}")
+    if bf16:
+        print(f"  bf16 speed-up of predict_members E=3 (fp32 / bf16 time): "
+              f"{t['predict_members E=3'] / t['predict_members bf16 E=3']:.2f}")
     bmm3 = gf["bmm fp32 3x(1000x250x250)"]
     print(f"  predict_members E=3: {gf['predict_members E=3'] / bmm3:.2f} of bmm fp32 3x(1000x250x250) throughput, "
           f"{gf['predict_members E=3'] / gf['mm fp32 3000x250x250']:.2f} of mm fp32 3000x250x250")

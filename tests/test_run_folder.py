@@ -263,3 +263,16 @@ def test_experiment_one_is_its_own_row_also_while_its_run_goes_on(tmp_path, monk
     row = next(line for line in write_report(tmp_path).splitlines() if "iteration 0" in line)
     assert row.startswith("| halfcheetah_multi_iter, iteration 0 (random data only")
     assert f"{rows[0]['eval_return']:.1f}" in row and "(no target)" in row
+
+
+def test_changed_since_counts_modified_files_but_not_files_added_later():
+    # 3ebb5bf is the last commit before models/inference.py was split out of dynamics.py:
+    # since then dynamics.py changed (it affects runs made there), inference.py is new.
+    from mbrl_lib.experiments.run_folder import changed_since
+
+    changed = changed_since("3ebb5bf", ("mbrl_lib/models",))
+    if changed is None:
+        pytest.skip("not a git checkout with the full history")
+    assert "mbrl_lib/models/dynamics.py" in changed
+    assert "mbrl_lib/models/inference.py" not in changed
+    assert changed_since("0000000000000000000000000000000000000000", ("mbrl_lib",)) is None

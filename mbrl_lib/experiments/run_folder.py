@@ -421,10 +421,14 @@ def code_version() -> dict[str, Any]:
 
 def changed_since(commit: str | None, paths: tuple[str, ...]) -> list[str] | None:
     """Files under ``paths`` (relative to the repository) that differ between ``commit`` and
-    the checked-out tree; None when that cannot be told (no git, or an unknown commit)."""
+    the checked-out tree; None when that cannot be told (no git, or an unknown commit).
+
+    Files added since are left out: a file that did not exist when the run was made cannot
+    have changed it, and code that starts using one changes an existing file, which counts.
+    """
     if not commit:
         return None
-    out = _git("diff", "--name-only", commit, "--", *paths)
+    out = _git("diff", "--name-only", "--diff-filter=a", commit, "--", *paths)
     return None if out is None else [line for line in out.splitlines() if line.strip()]
 
 

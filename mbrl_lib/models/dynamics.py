@@ -28,23 +28,11 @@ from torch import Tensor, nn
 from tqdm.auto import tqdm
 
 from mbrl_lib.errors import NumericalError
-from mbrl_lib.models.ensemble import (
-    ACTIVATIONS,
-    EnsembleMLP,
-    bound_logvar,
-    check_activation,
-    split_factor,
-)
+from mbrl_lib.models.ensemble import EnsembleMLP, check_activation
+from mbrl_lib.models.inference import FusedInference
 from mbrl_lib.models.normalizer import Normalizer
 
 GeneratorLike = torch.Generator | np.random.Generator | int | None
-_INFERENCE_DTYPES = (torch.float32, torch.bfloat16)
-
-
-def _pad16(n: int) -> int:
-    """n rounded up to a multiple of 16 (64 bytes of float32: one AVX-512 register)."""
-    return -(-n // 16) * 16
-
 
 @dataclass
 class TrainResult:
@@ -152,6 +140,9 @@ class DynamicsModel(nn.Module):
     ``inference_chunk_rows`` (CPU inference handles this many rows per member per pass
     through all layers, bounding scratch memory for huge batches; None = automatic (about
     16 MB of activations per pass), 0 = everything in one pass).
+
+    Predictions run on :class:`~mbrl_lib.models.inference.FusedInference`; the plain formula
+    they are tested equal to is :func:`~mbrl_lib.models.inference.reference_next_states`.
     """
 
     def __init__(
@@ -203,14 +194,7 @@ class DynamicsModel(nn.Module):
         self.normalizer = Normalizer(obs_dim, act_dim, eps=eps)
         self.to(torch.device(device))
         self.optimizer = torch.optim.Adam(self.parameters(), lr=learning_rate, weight_decay=weight_decay)
-        self._act_inplace = ACTIVATIONS[activation][1]
-        self.inference_dtype: torch.dtype = torch.float32
-        # rows per member per pass in CPU inference: None = automatic, 0 = one pass
-        self.inference_chunk_rows: int | None = None
-        self._cache_key: tuple | None = None
-        self._weights_version = 0
-        self._cache: dict[str, Any] = {}
-        self._workspaces: dict[tuple, Tensor] = {}
+        self._engine = FusedInference(self.ensemble, self.normalizer)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -236,6 +220,25 @@ class DynamicsModel(nn.Module):
         self.update_normalizer(d["obs"], d["act"], d["next_obs"])
 
     # ------------------------------------------------------------------ inference
+    # The fast path lives in models/inference.py (FusedInference), next to the plain
+    # reference_next_states it is tested equal to.
+    @property
+    def inference_dtype(self) -> torch.dtype:
+        """Matmul dtype of :meth:`predict` / :meth:`predict_members` (see :meth:`set_inference_dtype`)."""
+        return self._engine.dtype
+
+    @property
+    def inference_chunk_rows(self) -> int | None:
+        """CPU inference handles this many rows per member per pass through all layers;
+        None = automatic (about 16 MB of activations per pass), 0 = one pass."""
+        return self._engine.chunk_rows
+
+    @inference_chunk_rows.setter
+    def inference_chunk_rows(self, rows: int | None) -> None:
+        if rows is not None and not (isinstance(rows, int) and rows >= 0):
+            raise ValueError(f"inference_chunk_rows must be None or an int >= 0, got {rows!r}")
+        self._engine.chunk_rows = rows
+
     def set_inference_dtype(self, dtype: torch.dtype) -> None:
         """Choose the matmul dtype of :meth:`predict` / :meth:`predict_members`.
 
@@ -245,9 +248,7 @@ class DynamicsModel(nn.Module):
         automatically whenever a parameter or a normalizer statistic changes (training step,
         update_normalizer, load_state_dict, .to()). Training always runs in float32.
         """
-        if dtype not in _INFERENCE_DTYPES:
-            raise ValueError(f"dtype must be one of {_INFERENCE_DTYPES}, got {dtype!r}")
-        self.inference_dtype = dtype
+        self._engine.set_dtype(dtype)
 
     def invalidate_inference_cache(self) -> None:
         """Force a rebuild of the cached inference weights at the next prediction.
@@ -255,210 +256,26 @@ class DynamicsModel(nn.Module):
         Needed only after changing weights in a way torch does not count, e.g. through
         ``param.data`` (training, update_normalizer, load_state_dict and .to() are tracked).
         """
-        self._weights_version += 1
+        self._engine.invalidate()
 
-    def _version_key(self) -> tuple:
-        # Tensor._version increases with every in-place change (optimizer.step, copy_ in
-        # load_state_dict and Normalizer.fit); data_ptr changes when tensors are replaced;
-        # _weights_version is bumped by train_steps / load_state_dict as a second guard
-        # (e.g. a fused optimizer step does not bump _version).
-        ts = [*self.ensemble.parameters(), *self.ensemble.buffers(), *self.normalizer.buffers()]
-        return (self.inference_dtype, self._weights_version,
-                *((t.data_ptr(), t._version) for t in ts))
+    def clear_inference_cache(self) -> None:
+        """Free the cached inference weights and scratch buffers (rebuilt on demand)."""
+        self._engine.clear()
 
     def load_state_dict(self, state_dict: Mapping[str, Any], strict: bool = True, assign: bool = False):
         """nn.Module.load_state_dict; also refreshes the cached inference weights."""
         out = super().load_state_dict(state_dict, strict=strict, assign=assign)
-        self._weights_version += 1
+        self._engine.invalidate()
         return out
-
-    @torch.no_grad()
-    def _inference_weights(self) -> dict[str, Any]:
-        """Weights prepared for inference, rebuilt only when something changed.
-
-        Hidden layers are stored "augmented", (E, K, M) in the inference dtype with K and M
-        padded to multiples of 16 (shapes the CPU GEMM kernels handle best): the activations
-        carry one extra constant channel, and the row of the weight that reads it holds the
-        bias, so ``x @ W_aug`` is ``x @ W + b`` in ONE plain matmul per layer (a separate
-        bias pass, or baddbmm's broadcast bias, measured 15-25% of the fp32 forward at
-        3 x 1000 rows). The channel enters the first layer as 1; each hidden layer maps it
-        to pre-activation 1, so after the activation f it is f(1), non-zero for every
-        supported activation, and the next layer's bias row is divided by f(1). Padding
-        columns are zero.
-
-        Output layer: the unnormalization mu_Delta + sigma_Delta * z is folded into it
-        (W_out * sigma, b_out * sigma + mu); its bias stays a separate float32 term so the
-        state addition is float32 also in bf16. (Folding the INPUT normalization into the
-        first layer would cost precision through cancellation, so it is applied explicitly.)
-        """
-        key = self._version_key()
-        if key == self._cache_key:
-            return self._cache
-        dt = self.inference_dtype
-        nz = self.normalizer
-        layers = self.ensemble.layers
-        act_fn = ACTIVATIONS[self.ensemble.activation][0]
-        f_one = float(act_fn(torch.tensor(1.0)))      # value of the bias channel after f
-        hidden = []
-        channel = 1.0                                  # value of the bias channel entering
-        for lay in layers[:-1]:
-            w, b = lay.weight.detach(), lay.bias.detach()          # (E, k, h), (E, 1, h)
-            e_, k, h = w.shape
-            w_aug = torch.zeros(e_, _pad16(k + 1), _pad16(h + 1), dtype=torch.float32, device=w.device)
-            w_aug[:, :k, :h] = w
-            w_aug[:, k, :h] = b[:, 0] / channel      # the bias, read from the channel
-            w_aug[:, k, h] = 1.0 / channel           # carries the channel on (pre-activation 1)
-            hidden.append(w_aug.to(dt))
-            channel = f_one
-        out_w = layers[-1].weight.detach()
-        out_b = layers[-1].bias.detach()
-        d = self.obs_dim
-        k_out = _pad16(out_w.shape[1] + 1)                 # rows: last hidden width, augmented
-        scale_d = nz.delta_out_scale()                    # (obs_dim,) sigma_D + eps, 0 if constant
-        # (E, K, d_pad): zero columns pad obs_dim to a multiple of 16 as well
-        w_mean = torch.zeros(out_w.shape[0], k_out, _pad16(d), dtype=dt, device=out_w.device)
-        w_mean[:, :out_w.shape[1], :d] = out_w[..., :d] * scale_d
-        b_mean = (out_b[..., :d] * scale_d + nz.delta_mean).contiguous()  # (E, 1, obs_dim) fp32
-        in_scale, in_shift = nz.input_scale_shift()
-        cache: dict[str, Any] = dict(hidden=hidden, w_mean=w_mean, b_mean=b_mean, scale_d=scale_d,
-                                     in_scale=in_scale, in_shift=in_shift, split={})
-        if self.gaussian:
-            w_lv = torch.zeros(out_w.shape[0], k_out, d, dtype=dt, device=out_w.device)
-            w_lv[:, :out_w.shape[1]] = out_w[..., d:]
-            cache["w_lv"] = w_lv
-            cache["b_lv"] = out_b[..., d:].contiguous()
-            cache["min_lv"] = self.ensemble.min_logvar.detach().clone()
-            cache["max_lv"] = self.ensemble.max_logvar.detach().clone()
-        self._cache, self._cache_key = cache, key
-        return cache
-
-    def _split_weights(self, c: dict[str, Any], k: int) -> dict[str, Any]:
-        """The cached weights repeated k times along the member axis (see split_factor)."""
-        if k not in c["split"]:
-            rep = (lambda t: t) if k == 1 else (lambda t: t.repeat_interleave(k, 0))
-            c["split"][k] = dict(
-                hidden=[rep(w) for w in c["hidden"]], w_mean=rep(c["w_mean"]),
-                **({"w_lv": rep(c["w_lv"]), "b_lv": rep(c["b_lv"])} if self.gaussian else {}),
-            )
-        return c["split"][k]
-
-    def _chunk_rows(self, e: int, n: int, device: torch.device) -> int:
-        """Rows per member handled in one pass through all layers (n: no chunking)."""
-        rows = self.inference_chunk_rows
-        if rows == 0 or n == 0 or device.type != "cpu":
-            return n
-        if rows is None:
-            # Bound one pass's activations of the widest layer to about 16 MB: very large
-            # batches (planning with many candidates x particles) then reuse cache-warm
-            # scratch buffers of bounded size instead of streaming 100 MB tensors through
-            # memory. (Smaller chunks measured no faster at N = 1000 rows.)
-            width = max((*self.ensemble.hidden_sizes, self.obs_dim + self.act_dim))
-            rows = max(512, int(16e6 / (e * width * 4)))
-        chunks = -(-n // max(1, rows))
-        return -(-n // chunks)          # equal chunks
 
     def _infer(self, obs: Tensor, act: Tensor, sample: bool,
                generator: torch.Generator | None) -> Tensor:
-        """Core of the planning step. obs (E, N, obs_dim), act (E, N, act_dim), float32 on
-        the model's device -> next states (E, N, obs_dim) float32. Runs under no_grad.
-
-        Per layer one batched matmul over all members. On CPU, large N is processed in row
-        chunks (all layers per chunk, see :meth:`_chunk_rows`), and each member's rows may
-        be cut into k blocks (E * k batch items) so every thread gets the same work.
-        """
-        c = self._inference_weights()
-        e, n, d = obs.shape
+        """obs (E, N, obs_dim), act (E, N, act_dim), float32 on the model's device -> next
+        states (E, N, obs_dim) float32, through :class:`FusedInference`."""
         noise = None
         if sample and self.gaussian:   # drawn at once: the result does not depend on chunking
-            noise = torch.randn((e, n, d), generator=generator, device=obs.device, dtype=torch.float32)
-        rows = self._chunk_rows(e, n, obs.device)
-        if rows >= n:
-            return self._infer_block(c, obs, act, noise)
-        out = torch.empty((e, n, d), device=obs.device, dtype=torch.float32)
-        for i in range(0, n, rows):
-            j = min(n, i + rows)
-            self._infer_block(c, obs[:, i:j], act[:, i:j], None if noise is None else noise[:, i:j],
-                              out=out[:, i:j])
-        return out
-
-    def _workspace(self, slot: str, shape: tuple[int, ...], dtype: torch.dtype,
-                   device: torch.device) -> Tensor:
-        """A reusable scratch tensor of ``shape`` for inference intermediates.
-
-        Planning calls predict_members thousands of times with the same shapes; fresh
-        multi-megabyte activations each time cost page faults and memory traffic (measured:
-        up to +40% at E=10 on CPU). One flat buffer per slot is grown as needed and viewed.
-        Because the buffers are shared, one model must not predict from two threads at once.
-        """
-        need = math.prod(shape)
-        key = (slot, dtype, device)
-        buf = self._workspaces.get(key)
-        if buf is None or buf.numel() < need:
-            # A normal tensor even when called under torch.inference_mode: an inference
-            # tensor could not be updated in place by a later call outside that mode.
-            with torch.inference_mode(False):
-                buf = torch.empty(need, dtype=dtype, device=device)
-            self._workspaces[key] = buf
-        return buf[:need].view(shape)
-
-    def clear_inference_cache(self) -> None:
-        """Free the cached inference weights and scratch buffers (rebuilt on demand)."""
-        self._cache, self._cache_key = {}, None
-        self._workspaces.clear()
-
-    def _infer_block(self, c: dict[str, Any], obs: Tensor, act: Tensor,
-                     noise: Tensor | None, out: Tensor | None = None) -> Tensor:
-        """:meth:`_infer` on one row chunk; noise (E, n, obs_dim) or None (mean).
-
-        Intermediates live in reusable workspaces; the result is a fresh tensor, or is
-        written into ``out`` (E, n, obs_dim) when given.
-        """
-        dt = self.inference_dtype
-        dev = obs.device
-        e, n, d = obs.shape
-        k = split_factor(e, n, dev)
-        w = self._split_weights(c, k)
-        a = act.shape[-1]
-        in_dim = w["hidden"][0].shape[1]               # d + a + 1 (bias channel), padded
-        x = self._workspace("in", (e, n, in_dim), torch.float32, dev)
-        x[..., :d].copy_(obs)
-        x[..., d:d + a].copy_(act)
-        x[..., :d + a].mul_(c["in_scale"]).add_(c["in_shift"])   # (x - mu) / (sigma + eps)
-        x[..., d + a] = 1.0                            # the bias channel
-        x[..., d + a + 1:] = 0.0                       # padding (the buffer is reused)
-        if dt != torch.float32:
-            x = self._workspace("in_lp", (e, n, in_dim), dt, dev).copy_(x)
-        x = x.view(e * k, n // k, in_dim)
-        act_ = self._act_inplace
-        # bf16 ReLU on the int16 view of the same bits: negative bf16 numbers are exactly the
-        # negative int16s, so clamping those to 0 is ReLU, about 4x faster on CPU than
-        # torch's bf16 relu_ (which converts to float and back).
-        int_relu = dt == torch.bfloat16 and self.ensemble.activation == "relu"
-        for i, wl in enumerate(w["hidden"]):
-            h = self._workspace(f"h{i}", (e * k, n // k, wl.shape[-1]), dt, dev)
-            torch.bmm(x, wl, out=h)                    # x @ W + b: one batched matmul per layer
-            if int_relu:
-                h.view(torch.int16).relu_()
-            else:
-                act_(h)
-            x = h
-        if out is None:
-            nxt = torch.add(obs, c["b_mean"])              # s + mu_D + sigma_D * b_out, float32
-        else:
-            nxt = torch.add(obs, c["b_mean"], out=self._workspace("nxt", (e, n, d), torch.float32, dev))
-        nxt_k = nxt.view(e * k, n // k, d)
-        wm = w["w_mean"]
-        delta = torch.bmm(x, wm, out=self._workspace("delta", (e * k, n // k, wm.shape[-1]), dt, dev))
-        nxt_k.add_(delta[..., :d])                         # + sigma_D * (h @ W_out), in float32
-        if noise is not None:
-            raw = torch.bmm(x, w["w_lv"]).float().add_(w["b_lv"]).view(e, n, d)
-            logvar = bound_logvar(raw, c["min_lv"], c["max_lv"])
-            # normalized-space std exp(logvar / 2), unnormalized by (sigma_D + eps)
-            nxt.addcmul_(noise, logvar.mul_(0.5).exp_().mul_(c["scale_d"]))
-        if out is not None:
-            out.copy_(nxt)
-            return out
-        return nxt
+            noise = torch.randn(obs.shape, generator=generator, device=obs.device, dtype=torch.float32)
+        return self._engine(obs, act, noise)
 
     def _as_input(self, name: str, x: Any, dim: int) -> Tensor:
         if not isinstance(x, Tensor):
@@ -727,12 +544,12 @@ class DynamicsModel(nn.Module):
                         break
         finally:
             bar.close()
-            self._weights_version += 1
+            self._engine.invalidate()
         result.losses = step_losses[:taken].tolist()
         result.num_steps = taken
         if n_val and best_state is not None and result.best_step != taken:
             self.ensemble.load_state_dict(best_state)
-            self._weights_version += 1
+            self._engine.invalidate()
         return result
 
     # ------------------------------------------------------------------ checkpoints

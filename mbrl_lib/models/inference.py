@@ -1,0 +1,305 @@
+"""Inference of the dynamics ensemble: the plain formula, and the fast path planning runs on.
+
+Planning spends nearly all of its time here: one random-shooting decision on the cheetah is
+1000 candidates x 15 steps through 3 members of a 27-250-250-21 network, 6.7 GFLOP. Two
+implementations of the same function live in this module, and the tests hold them equal
+(float32: within 1e-5; bfloat16 weights: within 5e-2, about two significant digits):
+
+* :func:`reference_next_states` is the model of chapter 2 written as the equations read,
+
+      s' = s + mu_D + sigma_D * f_e(z),   z = ((s - mu_s) / (sigma_s + eps), (a - mu_a) / (sigma_a + eps)),
+
+  one ``x @ W + b`` and one activation per layer, new tensors everywhere. It is the
+  definition; read it first.
+
+* :class:`FusedInference` computes the same thing for every member in one batched matmul per
+  layer, with these tricks (each kept because it measured faster on the 2-core CPUs this
+  project runs on; ``benchmarks/bench_inference.py`` times every one against the variant
+  without it, side by side, so a trick that stops paying can be seen and removed):
+
+  - **bias folded into the weights**: the activations carry a constant extra channel and the
+    weight row that reads it holds the bias, so ``x @ W_aug`` is ``x @ W + b`` in one plain
+    ``bmm`` (a separate bias pass measured 15-25% of the fp32 forward at 3 x 1000 rows);
+  - **output unnormalization folded into the last layer** (``W_out * sigma_D``,
+    ``b_out * sigma_D + mu_D``), the bias kept as a float32 term so the state addition
+    ``s + delta`` is float32 even with bfloat16 weights;
+  - **widths padded to multiples of 16** (one AVX-512 register of float32), the shapes the
+    CPU GEMM kernels handle best;
+  - **reused scratch buffers** instead of fresh activations at every call (fresh multi-MB
+    tensors cost page faults: up to +40% measured at E = 10);
+  - **row chunks** of about 16 MB of activations per pass through all layers for large
+    batches (10,000 rows per member: 62 against 90 GFLOP/s for 1,000 rows, one thread,
+    2026-12-17, AMD EPYC AVX2: the activations stop fitting in cache);
+  - **rows cut into blocks for an even thread load** (:func:`~mbrl_lib.models.ensemble.split_factor`:
+    3 members on 2 threads would leave one thread idle a third of the time);
+  - **bfloat16 ReLU on the int16 view** of the same bits (negative bf16 numbers are exactly
+    the negative int16s): about 4x faster on CPU than torch's bf16 ``relu_``.
+
+The input normalization stays an explicit multiply-add: folding it into the first layer
+would lose precision through cancellation.
+
+Example:
+
+    >>> import torch
+    >>> from mbrl_lib.models import DynamicsModel
+    >>> from mbrl_lib.models.inference import reference_next_states
+    >>> m = DynamicsModel(obs_dim=3, act_dim=2, ensemble_size=2, hidden_sizes=(8,), seed=0)
+    >>> obs, act = torch.randn(2, 5, 3), torch.randn(2, 5, 2)
+    >>> torch.allclose(m.predict_members(obs, act), reference_next_states(m.ensemble, m.normalizer, obs, act), atol=1e-5)
+    True
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from mbrl_lib.models.ensemble import ACTIVATIONS, EnsembleMLP, bound_logvar, split_factor
+from mbrl_lib.models.normalizer import Normalizer
+
+INFERENCE_DTYPES = (torch.float32, torch.bfloat16)
+"""The matmul dtypes of :class:`FusedInference` (the state addition is always float32)."""
+
+
+def _pad16(n: int) -> int:
+    """n rounded up to a multiple of 16 (64 bytes of float32: one AVX-512 register)."""
+    return -(-n // 16) * 16
+
+
+@torch.no_grad()
+def reference_next_states(ensemble: EnsembleMLP, normalizer: Normalizer, obs: Tensor, act: Tensor,
+                          noise: Tensor | None = None) -> Tensor:
+    """The next states the model predicts, computed the plain way, in float32.
+
+    Args:
+        ensemble: the E members.
+        normalizer: statistics of the data (fitted).
+        obs: (E, N, obs_dim) states; member e sees obs[e].
+        act: (E, N, act_dim) actions.
+        noise: (E, N, obs_dim) standard normal draws for a Gaussian head (sample s' from the
+            predicted distribution), or None for the mean.
+
+    Returns:
+        (E, N, obs_dim) next states.
+    """
+    nz = normalizer
+    z = torch.cat([nz.normalize_obs(obs), nz.normalize_act(act)], dim=-1)      # model input
+    act_fn = ACTIVATIONS[ensemble.activation][0]
+    h = z
+    for i, layer in enumerate(ensemble.layers):
+        h = h @ layer.weight + layer.bias                      # (E, N, in) @ (E, in, out) + (E, 1, out)
+        if i < len(ensemble.layers) - 1:
+            h = act_fn(h)
+    d = obs.shape[-1]
+    mean = h[..., :d]                                          # f_e(z), a normalized state change
+    nxt = obs + nz.delta_mean + nz.delta_out_scale() * mean    # s + Unnormalize(f_e(z))
+    if noise is not None:
+        if not ensemble.gaussian:
+            raise ValueError("noise needs a Gaussian head; a deterministic model predicts only a mean")
+        logvar = bound_logvar(h[..., d:], ensemble.min_logvar, ensemble.max_logvar)
+        # std exp(logvar / 2) in normalized space, scaled to a real state change
+        nxt = nxt + noise * torch.exp(0.5 * logvar) * nz.delta_out_scale()
+    return nxt
+
+
+class FusedInference:
+    """The fast path of :func:`reference_next_states` (see the module docstring for why).
+
+    Holds the prepared weights, rebuilt only when a parameter or a normalizer statistic
+    changed, and the scratch buffers. Because the buffers are shared, one instance must not
+    predict from two threads at once.
+
+    Args:
+        ensemble, normalizer: the model's members and statistics (kept by reference, so
+            training and ``.to()`` are seen).
+
+    Attributes:
+        dtype: matmul dtype, one of :data:`INFERENCE_DTYPES`.
+        chunk_rows: rows per member per pass through all layers on CPU; None = automatic
+            (about 16 MB of activations of the widest layer), 0 = everything in one pass.
+    """
+
+    def __init__(self, ensemble: EnsembleMLP, normalizer: Normalizer):
+        self.ensemble, self.normalizer = ensemble, normalizer
+        self.dtype: torch.dtype = torch.float32
+        self.chunk_rows: int | None = None
+        self._act_inplace = ACTIVATIONS[ensemble.activation][1]
+        self._version = 0
+        self._key: tuple | None = None
+        self._weights: dict[str, Any] = {}
+        self._buffers: dict[tuple, Tensor] = {}
+
+    def set_dtype(self, dtype: torch.dtype) -> None:
+        if dtype not in INFERENCE_DTYPES:
+            raise ValueError(f"dtype must be one of {INFERENCE_DTYPES}, got {dtype!r}")
+        self.dtype = dtype
+
+    def invalidate(self) -> None:
+        """Rebuild the prepared weights at the next call (for changes torch does not count)."""
+        self._version += 1
+
+    def clear(self) -> None:
+        """Free the prepared weights and the scratch buffers (rebuilt on demand)."""
+        self._weights, self._key = {}, None
+        self._buffers.clear()
+
+    def _state_key(self) -> tuple:
+        # Tensor._version increases with every in-place change (optimizer.step, copy_ in
+        # load_state_dict and Normalizer.fit); data_ptr changes when tensors are replaced;
+        # _version is bumped by the trainer as a second guard (a fused optimizer step does
+        # not bump Tensor._version).
+        ts = [*self.ensemble.parameters(), *self.ensemble.buffers(), *self.normalizer.buffers()]
+        return (self.dtype, self._version, *((t.data_ptr(), t._version) for t in ts))
+
+    @torch.no_grad()
+    def weights(self) -> dict[str, Any]:
+        """The weights prepared for inference, rebuilt only when something changed.
+
+        Hidden layers are stored "augmented", (E, K, M) in the matmul dtype with K and M padded
+        to multiples of 16: the activations carry one extra constant channel, and the row of
+        the weight that reads it holds the bias. The channel enters the first layer as 1; each
+        hidden layer maps it to pre-activation 1, so after the activation f it is f(1) (non-zero
+        for every supported activation), and the next layer's bias row is divided by f(1).
+        Padding columns are zero.
+
+        The output layer has the unnormalization folded in (W_out * sigma_D and
+        b_out * sigma_D + mu_D), its bias kept as a separate float32 term.
+        """
+        key = self._state_key()
+        if key == self._key:
+            return self._weights
+        dt = self.dtype
+        nz, layers = self.normalizer, self.ensemble.layers
+        f_one = float(ACTIVATIONS[self.ensemble.activation][0](torch.tensor(1.0)))
+        hidden = []
+        channel = 1.0                                  # value of the bias channel entering
+        for lay in layers[:-1]:
+            w, b = lay.weight.detach(), lay.bias.detach()          # (E, k, h), (E, 1, h)
+            e_, k, h = w.shape
+            w_aug = torch.zeros(e_, _pad16(k + 1), _pad16(h + 1), dtype=torch.float32, device=w.device)
+            w_aug[:, :k, :h] = w
+            w_aug[:, k, :h] = b[:, 0] / channel      # the bias, read from the channel
+            w_aug[:, k, h] = 1.0 / channel           # carries the channel on (pre-activation 1)
+            hidden.append(w_aug.to(dt))
+            channel = f_one
+        out_w, out_b = layers[-1].weight.detach(), layers[-1].bias.detach()
+        d = nz.obs_dim
+        k_out = _pad16(out_w.shape[1] + 1)                 # rows: last hidden width, augmented
+        scale_d = nz.delta_out_scale()                    # (obs_dim,) sigma_D + eps, 0 if constant
+        w_mean = torch.zeros(out_w.shape[0], k_out, _pad16(d), dtype=dt, device=out_w.device)
+        w_mean[:, :out_w.shape[1], :d] = out_w[..., :d] * scale_d
+        b_mean = (out_b[..., :d] * scale_d + nz.delta_mean).contiguous()  # (E, 1, obs_dim) fp32
+        in_scale, in_shift = nz.input_scale_shift()
+        prepared: dict[str, Any] = dict(hidden=hidden, w_mean=w_mean, b_mean=b_mean, scale_d=scale_d,
+                                        in_scale=in_scale, in_shift=in_shift, split={})
+        if self.ensemble.gaussian:
+            w_lv = torch.zeros(out_w.shape[0], k_out, d, dtype=dt, device=out_w.device)
+            w_lv[:, :out_w.shape[1]] = out_w[..., d:]
+            prepared["w_lv"] = w_lv
+            prepared["b_lv"] = out_b[..., d:].contiguous()
+            prepared["min_lv"] = self.ensemble.min_logvar.detach().clone()
+            prepared["max_lv"] = self.ensemble.max_logvar.detach().clone()
+        self._weights, self._key = prepared, key
+        return prepared
+
+    def _split_weights(self, c: dict[str, Any], k: int) -> dict[str, Any]:
+        """The prepared weights repeated k times along the member axis (see split_factor)."""
+        if k not in c["split"]:
+            rep = (lambda t: t) if k == 1 else (lambda t: t.repeat_interleave(k, 0))
+            c["split"][k] = dict(
+                hidden=[rep(w) for w in c["hidden"]], w_mean=rep(c["w_mean"]),
+                **({"w_lv": rep(c["w_lv"]), "b_lv": rep(c["b_lv"])} if self.ensemble.gaussian else {}),
+            )
+        return c["split"][k]
+
+    def rows_per_pass(self, e: int, n: int, device: torch.device) -> int:
+        """Rows per member handled in one pass through all layers (n: no chunking)."""
+        rows = self.chunk_rows
+        if rows == 0 or n == 0 or device.type != "cpu":
+            return n
+        if rows is None:
+            # Bound one pass's activations of the widest layer to about 16 MB: very large
+            # batches then reuse cache-warm scratch buffers of bounded size instead of
+            # streaming 100 MB tensors through memory.
+            width = max((*self.ensemble.hidden_sizes, self.ensemble.in_dim))
+            rows = max(512, int(16e6 / (e * width * 4)))
+        chunks = -(-n // max(1, rows))
+        return -(-n // chunks)          # equal chunks
+
+    def _buffer(self, slot: str, shape: tuple[int, ...], dtype: torch.dtype, device: torch.device) -> Tensor:
+        """A reusable scratch tensor of ``shape``: one flat buffer per slot, grown as needed."""
+        need = math.prod(shape)
+        key = (slot, dtype, device)
+        buf = self._buffers.get(key)
+        if buf is None or buf.numel() < need:
+            # A normal tensor even when called under torch.inference_mode: an inference
+            # tensor could not be updated in place by a later call outside that mode.
+            with torch.inference_mode(False):
+                buf = torch.empty(need, dtype=dtype, device=device)
+            self._buffers[key] = buf
+        return buf[:need].view(shape)
+
+    @torch.no_grad()
+    def __call__(self, obs: Tensor, act: Tensor, noise: Tensor | None = None) -> Tensor:
+        """obs (E, N, obs_dim), act (E, N, act_dim), float32 on the model's device, noise
+        (E, N, obs_dim) or None -> next states (E, N, obs_dim) float32, a fresh tensor;
+        equal to :func:`reference_next_states` within the dtype's tolerance."""
+        c = self.weights()
+        e, n, d = obs.shape
+        rows = self.rows_per_pass(e, n, obs.device)
+        if rows >= n:
+            return self._block(c, obs, act, noise)
+        out = torch.empty((e, n, d), device=obs.device, dtype=torch.float32)
+        for i in range(0, n, rows):
+            j = min(n, i + rows)
+            self._block(c, obs[:, i:j], act[:, i:j], None if noise is None else noise[:, i:j], out=out[:, i:j])
+        return out
+
+    def _block(self, c: dict[str, Any], obs: Tensor, act: Tensor, noise: Tensor | None,
+               out: Tensor | None = None) -> Tensor:
+        """One row chunk; the result is a fresh tensor, or is written into ``out``."""
+        dt = self.dtype
+        dev = obs.device
+        e, n, d = obs.shape
+        k = split_factor(e, n, dev)
+        w = self._split_weights(c, k)
+        a = act.shape[-1]
+        in_dim = w["hidden"][0].shape[1]               # d + a + 1 (bias channel), padded
+        x = self._buffer("in", (e, n, in_dim), torch.float32, dev)
+        x[..., :d].copy_(obs)
+        x[..., d:d + a].copy_(act)
+        x[..., :d + a].mul_(c["in_scale"]).add_(c["in_shift"])   # (x - mu) / (sigma + eps)
+        x[..., d + a] = 1.0                            # the bias channel
+        x[..., d + a + 1:] = 0.0                       # padding (the buffer is reused)
+        if dt != torch.float32:
+            x = self._buffer("in_lp", (e, n, in_dim), dt, dev).copy_(x)
+        x = x.view(e * k, n // k, in_dim)
+        int_relu = dt == torch.bfloat16 and self.ensemble.activation == "relu"
+        for i, wl in enumerate(w["hidden"]):
+            h = self._buffer(f"h{i}", (e * k, n // k, wl.shape[-1]), dt, dev)
+            torch.bmm(x, wl, out=h)                    # x @ W + b: one batched matmul per layer
+            if int_relu:
+                h.view(torch.int16).relu_()
+            else:
+                self._act_inplace(h)
+            x = h
+        if out is None:
+            nxt = torch.add(obs, c["b_mean"])              # s + mu_D + sigma_D * b_out, float32
+        else:
+            nxt = torch.add(obs, c["b_mean"], out=self._buffer("nxt", (e, n, d), torch.float32, dev))
+        nxt_k = nxt.view(e * k, n // k, d)
+        wm = w["w_mean"]
+        delta = torch.bmm(x, wm, out=self._buffer("delta", (e * k, n // k, wm.shape[-1]), dt, dev))
+        nxt_k.add_(delta[..., :d])                         # + sigma_D * (h @ W_out), in float32
+        if noise is not None:
+            raw = torch.bmm(x, w["w_lv"]).float().add_(w["b_lv"]).view(e, n, d)
+            logvar = bound_logvar(raw, c["min_lv"], c["max_lv"])
+            # normalized-space std exp(logvar / 2), unnormalized by (sigma_D + eps)
+            nxt.addcmul_(noise, logvar.mul_(0.5).exp_().mul_(c["scale_d"]))
+        if out is not None:
+            out.copy_(nxt)
+            return out
+        return nxt
