@@ -182,6 +182,36 @@ def test_cem_and_bf16_planning_run(tmp_path, monkeypatch, native):
         planning["candidates_per_decision"] * cfg.ensemble_size * cfg.mpc_horizon)
 
 
+def test_int8_and_auto_planning_run_and_record_their_dtype(tmp_path, monkeypatch):
+    # int8 runs on CPU and says so in run_info; auto times the candidates and records the
+    # choice and the timings; with bf16 not native, auto never picks bf16
+    import mbrl_lib.experiments.mpc_loop as mpc_loop
+
+    monkeypatch.setattr(mpc_loop, "native_bf16_matmul", lambda device="cpu": False)
+    rows = run_experiment(tiny(extra=["planning_dtype=int8"]), tmp_path / "int8")
+    assert np.isfinite(rows[0]["eval_return"])
+    assert json.loads((tmp_path / "int8" / "run_info.json").read_text())["planning"]["dtype"] == "int8"
+    run_experiment(tiny(extra=["planning_dtype=auto"]), tmp_path / "auto")
+    planning = json.loads((tmp_path / "auto" / "run_info.json").read_text())["planning"]
+    timings = planning["dtype_ms_per_model_call"]
+    assert set(timings) == {"float32", "int8"} and all(t > 0 for t in timings.values())
+    assert planning["dtype"] == min(timings, key=timings.get)
+
+
+def test_choose_planning_dtype_restores_the_model_and_int8_refused_off_cpu(monkeypatch):
+    cfg = tiny()
+    model = mpc_loop.build_model(cfg, 4, 2, torch.device("cpu"))
+    model.set_inference_dtype(torch.float32)
+    dtype, timings = mpc_loop.choose_planning_dtype(model, rows=64, rounds=2)
+    assert dtype in (torch.float32, torch.qint8) and set(timings) >= {"float32", "int8"}
+    assert model.inference_dtype == torch.float32
+    from mbrl_lib.experiments.runner import check_planning_dtype
+
+    with pytest.raises(ConfigError, match="planning_dtype=int8 runs on CPU only"):
+        check_planning_dtype(tiny(extra=["planning_dtype=int8"]), torch.device("cuda"))
+    check_planning_dtype(tiny(extra=["planning_dtype=int8"]), torch.device("cpu"))
+
+
 def test_planning_cost_of_the_assignments_cheetah_decision():
     # The planning issue's count: 1000 candidates x 15 steps x 3 members of a 27-250-250-21
     # network is 6.7 GFLOP per random-shooting decision (10 episodes in one call: 10 decisions).

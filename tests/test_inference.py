@@ -16,6 +16,7 @@ from mbrl_lib.models.inference import INFERENCE_DTYPES, FusedInference, referenc
 
 OBS, ACT, E = 5, 3, 3
 TOL = {torch.float32: 1e-5, torch.bfloat16: 5e-2}
+CLOSE_DTYPES = (torch.float32, torch.bfloat16)      # int8 is checked on its own, below
 
 
 def model(gaussian: bool = False, activation: str = "relu", hidden=(20, 13), seed: int = 0,
@@ -40,7 +41,7 @@ def inputs(n: int, seed: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
     return 2 * torch.randn(E, n, OBS, generator=g), torch.rand(E, n, ACT, generator=g) * 2 - 1
 
 
-@pytest.mark.parametrize("dtype", INFERENCE_DTYPES)
+@pytest.mark.parametrize("dtype", CLOSE_DTYPES)
 @pytest.mark.parametrize("activation", ["relu", "tanh", "silu", "elu"])
 @pytest.mark.parametrize("gaussian", [False, True])
 def test_fused_equals_reference(dtype, activation, gaussian):
@@ -55,7 +56,7 @@ def test_fused_equals_reference(dtype, activation, gaussian):
     torch.testing.assert_close(out, ref, atol=TOL[dtype], rtol=TOL[dtype])
 
 
-@pytest.mark.parametrize("dtype", INFERENCE_DTYPES)
+@pytest.mark.parametrize("dtype", CLOSE_DTYPES)
 def test_row_chunks_and_thread_blocks_give_the_reference(dtype):
     m = model(gaussian=True)
     obs, act = inputs(96)
@@ -146,3 +147,28 @@ def test_bad_arguments_name_the_problem():
         reference_next_states(m.ensemble, m.normalizer, *inputs(4), noise=torch.zeros(E, 4, OBS))
     with pytest.raises(ValueError, match="inference_chunk_rows"):
         m.inference_chunk_rows = -1
+
+
+@pytest.mark.parametrize("activation", ["relu", "tanh"])
+@pytest.mark.parametrize("gaussian", [False, True])
+def test_int8_path_is_close_to_the_reference(activation, gaussian):
+    # int8 is an approximation: its error is measured against the size of the predicted change
+    m = model(gaussian, activation, hidden=(64, 64))
+    obs, act = inputs(300)
+    noise = torch.randn(E, 300, OBS, generator=torch.Generator().manual_seed(6)) if gaussian else None
+    ref = reference_next_states(m.ensemble, m.normalizer, obs, act, noise)
+    fused = FusedInference(m.ensemble, m.normalizer)
+    fused.set_dtype(torch.qint8)
+    out = fused(obs, act, noise)
+    change = (ref - obs).norm()
+    assert float((out - ref).norm()) < 0.05 * float(change)
+    assert torch.equal(fused(obs, act, noise), out)          # the same call: the same numbers
+    fused.chunk_rows = 64            # activation ranges are per call: chunks differ a little
+    assert float((fused(obs, act, noise) - out).norm()) < 0.05 * float(change)
+    # the model's own path, and a deep copy (packed int8 weights are rebuilt, not copied)
+    import copy
+    fused.chunk_rows = None
+    m.set_inference_dtype(torch.qint8)
+    assert torch.equal(m.predict_members(obs, act), fused(obs, act))
+    twin = copy.deepcopy(m)
+    assert torch.equal(twin.predict_members(obs, act), m.predict_members(obs, act))

@@ -294,10 +294,12 @@ def test_configs_reproduce_dry_run_and_report_commands(tmp_path, capsys, monkeyp
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == (f"[missing] mbrl run obstacles_1_iter --seed 1 --out {tmp_path}/obstacles_1_iter/seed1 "
                         "--no-progress")
-    assert len(lines) == 4 and not any(tmp_path.iterdir())             # nothing was run
+    assert len(lines) == 6 and not any(tmp_path.iterdir())             # nothing was run
     # the bf16 twin would be refused on this CPU: skipped, in its place in the queue, with the reason
     assert lines[2].startswith("[skipped] obstacles_1_iter-planning_dtype-bfloat16 seed 1: ")
     assert "allow_slow_bfloat16=true" in lines[2] and lines[3].startswith("[skipped]")
+    # the int8 twin runs on any CPU
+    assert lines[4].startswith("[missing] mbrl run obstacles_1_iter --seed 1") and "planning_dtype=int8" in lines[4]
     assert mbrl(["reproduce", "--results", str(tmp_path), "--only", "obstacles_1_iter", "--seeds", "1",
                  "--dry-run", "--set", "allow_slow_bfloat16=true"]) == 0
     forced = capsys.readouterr().out.splitlines()

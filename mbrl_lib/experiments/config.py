@@ -120,8 +120,12 @@ class ExperimentConfig:
     """Particles per candidate for TS1 / TS-inf."""
     mpc_warm_start: bool = False
     """Start each plan from the previous step's plan shifted by one step."""
-    planning_dtype: Literal["float32", "bfloat16"] = "float32"
-    """Precision of the model forwards inside planning (bfloat16 uses AMX on CPUs that have it)."""
+    planning_dtype: Literal["float32", "bfloat16", "int8", "auto"] = "float32"
+    """Precision of the model forwards inside planning: float32; bfloat16 (fast only with AMX
+    or AVX512-BF16); int8 (CPU: int8 weights and dynamically quantized activations in the
+    hidden layers, an approximation of about 2% of the predicted change); auto (the fastest
+    of these on this machine, timed for a few model calls when the run starts; recorded in
+    run_info.json under ``planning``). The training of the model is always float32."""
     allow_slow_bfloat16: bool = False
     """Run ``planning_dtype: bfloat16`` also on a CPU without AMX or AVX512-BF16, where bf16
     matmuls are emulated and planning is many times slower (otherwise such a run is refused)."""

@@ -13,6 +13,8 @@ checkpoints and logs are the shared skeleton's (:mod:`mbrl_lib.experiments.skele
 
 from __future__ import annotations
 
+import statistics
+import time
 import warnings
 from typing import Any
 
@@ -37,9 +39,68 @@ from mbrl_lib.hardware import cpu_features, native_bf16_matmul
 from mbrl_lib.models import DynamicsModel
 from mbrl_lib.planning import CEM, ICEM, MPPI, MPCPolicy, RandomShooting
 
+_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "int8": torch.qint8}
 
-def build_mpc_policy(cfg: ExperimentConfig, model: DynamicsModel, task, seed: int) -> MPCPolicy:
-    """The MPC policy of Algorithm 2 with the configured planner, seeded for this iteration."""
+
+def choose_planning_dtype(model: DynamicsModel, rows: int, rounds: int = 5) -> tuple[torch.dtype, dict[str, float]]:
+    """The fastest inference dtype for ``model`` on this machine, timed side by side.
+
+    Candidates: float32, int8 (on CPU) and bfloat16 (only where bf16 matmuls are native).
+    Each predicts ``rows`` random rows per member ``rounds`` times, interleaved, after one
+    warm-up call; the model's own dtype is restored.
+
+    Returns:
+        (dtype, median milliseconds per call by dtype name).
+    """
+    cands = ["float32"]
+    if model.device.type == "cpu":
+        cands.append("int8")
+    if native_bf16_matmul(model.device.type):
+        cands.append("bfloat16")
+    g = torch.Generator(device=model.device).manual_seed(0)
+    e = model.ensemble_size
+    obs = torch.randn(e, rows, model.obs_dim, generator=g, device=model.device)
+    act = torch.randn(e, rows, model.act_dim, generator=g, device=model.device)
+    before = model.inference_dtype
+    times: dict[str, list[float]] = {c: [] for c in cands}
+    try:
+        for c in cands:
+            model.set_inference_dtype(_DTYPES[c])
+            model.predict_members(obs, act)                 # prepares weights and buffers
+        for _ in range(rounds):
+            for c in cands:
+                model.set_inference_dtype(_DTYPES[c])
+                t0 = time.perf_counter()
+                model.predict_members(obs, act)
+                times[c].append(time.perf_counter() - t0)
+    finally:
+        model.set_inference_dtype(before)
+    med = {c: round(1e3 * statistics.median(v), 3) for c, v in times.items()}
+    return _DTYPES[min(med, key=med.get)], med
+
+
+def planning_inference_dtype(cfg: ExperimentConfig, model: DynamicsModel) -> torch.dtype:
+    """The dtype ``cfg.planning_dtype`` stands for (``auto``: :func:`choose_planning_dtype`)."""
+    if cfg.planning_dtype == "auto":
+        return choose_planning_dtype(model, _rows_per_call(cfg, model))[0]
+    return _DTYPES[cfg.planning_dtype]
+
+
+def _rows_per_call(cfg: ExperimentConfig, model: DynamicsModel) -> int:
+    """Rows per member of one model call while planning for one episode."""
+    rollouts = model.ensemble_size if cfg.propagation == "expectation" else cfg.num_particles
+    return max(1, cfg.mpc_num_action_sequences * rollouts // model.ensemble_size)
+
+
+def build_mpc_policy(cfg: ExperimentConfig, model: DynamicsModel, task, seed: int,
+                     inference_dtype: torch.dtype | None = None) -> MPCPolicy:
+    """The MPC policy of Algorithm 2 with the configured planner, seeded for this iteration.
+
+    ``inference_dtype``: the model's dtype while planning; None: the one ``cfg.planning_dtype``
+    names (``auto`` is timed here; a run times it once, see :class:`MPCWithAggregation`).
+    """
+    if inference_dtype is None:
+        inference_dtype = planning_inference_dtype(cfg, model)
     common = dict(
         num_sequences=cfg.mpc_num_action_sequences,
         horizon=cfg.mpc_horizon,
@@ -71,7 +132,7 @@ def build_mpc_policy(cfg: ExperimentConfig, model: DynamicsModel, task, seed: in
         planner,
         propagation=cfg.propagation,
         num_particles=cfg.num_particles,
-        inference_dtype=torch.bfloat16 if cfg.planning_dtype == "bfloat16" else None,
+        inference_dtype=None if inference_dtype == torch.float32 else inference_dtype,
         seed=seed + 1,
     )
 
@@ -83,6 +144,14 @@ class MPCWithAggregation(Algorithm):
         self.cfg = cfg
         self.task = get_task(cfg.env_id)
         self.model = build_model(cfg, self.task.obs_dim, self.task.act_dim, device)
+        # planning_dtype auto: timed once per start of the run (a run continued on another
+        # machine times it again there; run_info's planning entry says what was chosen)
+        self.dtype_timings_ms: dict[str, float] = {}
+        if cfg.planning_dtype == "auto":
+            self.inference_dtype, self.dtype_timings_ms = choose_planning_dtype(
+                self.model, _rows_per_call(cfg, self.model))
+        else:
+            self.inference_dtype = _DTYPES[cfg.planning_dtype]
         capacity = cfg.initial_batch_size + cfg.batch_size * cfg.num_iters + 10_000
         self.buffer = ReplayBuffer(self.task.obs_dim, self.task.act_dim, capacity)
         self.env_steps, self.losses = 0, []
@@ -98,7 +167,8 @@ class MPCWithAggregation(Algorithm):
                 policy = RandomPolicy(env.single_action_space, seed=stream_seed(cfg.seed, it, "collect"))
                 n_steps = cfg.initial_batch_size
             else:
-                policy = build_mpc_policy(cfg, model, task, stream_seed(cfg.seed, it, "planner"))
+                policy = build_mpc_policy(cfg, model, task, stream_seed(cfg.seed, it, "planner"),
+                                          self.inference_dtype)
                 n_steps = cfg.batch_size
             if n_steps > 0:
                 res = collect_episodes(
@@ -114,7 +184,8 @@ class MPCWithAggregation(Algorithm):
         # -- 2. fit the normalizer on the whole buffer, then train (warm start from last iteration)
         dyn_loss = fit_dynamics(cfg, model, self.buffer, it, self.losses)
         # -- 3. evaluate MPC with the new model on fresh episodes
-        eval_policy = build_mpc_policy(cfg, model, task, stream_seed(cfg.seed, it, "eval"))
+        eval_policy = build_mpc_policy(cfg, model, task, stream_seed(cfg.seed, it, "eval"),
+                                       self.inference_dtype)
         ev = evaluate(cfg, eval_policy, it, cfg.progress)
         # candidates whose imagined return was NaN or infinite (they never won; see Planner)
         nonfinite = sum(p.planner.total_nonfinite for p in (policy, eval_policy) if isinstance(p, MPCPolicy))
@@ -159,7 +230,12 @@ def run_mpc(cfg: ExperimentConfig, folder: RunFolder, device: torch.device,
             "here and planning will be many times slower than in float32. The results "
             "stay valid; for speed use --set planning_dtype=float32.", stacklevel=2)
     algorithm = MPCWithAggregation(cfg, device)
-    folder.update_info(planning=planning_cost(cfg, algorithm.model, algorithm.task))
+    planning = planning_cost(cfg, algorithm.model, algorithm.task)
+    planning["dtype"] = {torch.float32: "float32", torch.bfloat16: "bfloat16",
+                         torch.qint8: "int8"}[algorithm.inference_dtype]
+    if algorithm.dtype_timings_ms:
+        planning["dtype_ms_per_model_call"] = algorithm.dtype_timings_ms
+    folder.update_info(planning=planning)
     return run_iterations(cfg, folder, algorithm, checkpoint, budget)
 
 
@@ -172,7 +248,7 @@ def planning_cost(cfg: ExperimentConfig, model: DynamicsModel, task) -> dict[str
     (one multiply and one add per weight; biases, activations and normalization left out).
     Ten episodes planned in one call are ten decisions.
     """
-    planner = build_mpc_policy(cfg, model, task, seed=0).planner
+    planner = build_mpc_policy(cfg, model, task, seed=0, inference_dtype=torch.float32).planner
     candidates = planner.evaluations_per_decision()
     rollouts = model.ensemble_size if cfg.propagation == "expectation" else cfg.num_particles
     widths = [task.obs_dim + task.act_dim, *([cfg.hidden_size] * cfg.num_layers),
@@ -187,4 +263,5 @@ def planning_cost(cfg: ExperimentConfig, model: DynamicsModel, task) -> dict[str
     }
 
 
-__all__ = ["MPCWithAggregation", "run_mpc", "build_model", "build_mpc_policy", "fit_dynamics", "planning_cost"]
+__all__ = ["MPCWithAggregation", "build_model", "build_mpc_policy", "choose_planning_dtype", "fit_dynamics",
+           "planning_cost", "planning_inference_dtype", "run_mpc"]

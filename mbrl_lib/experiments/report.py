@@ -67,8 +67,9 @@ class ExperimentSummary:
         """The experiment name, marked when its runs planned in bfloat16 without the name saying
         so, and when they ran on a previous definition of the task."""
         label = self.experiment
-        if "bfloat16" in self.planning_dtypes and "planning_dtype" not in self.experiment:
-            label += " (bf16 planning)"
+        for dtype, tag in (("bfloat16", "bf16"), ("int8", "int8")):
+            if dtype in self.planning_dtypes and "planning_dtype" not in self.experiment:
+                label += f" ({tag} planning)"
         if self.previous_task:
             label += " (previous task definition)"
         return label
@@ -173,7 +174,7 @@ def summarize(results: str | Path) -> list[ExperimentSummary]:
             run_cfg = yaml.safe_load((run / "config.yaml").read_text())
             seeds.append(int(run_cfg["seed"]))
             if run_cfg.get("algorithm") == "mpc":
-                dtypes.add(str(run_cfg.get("planning_dtype", "float32")))
+                dtypes.add(_planning_dtype(run, run_cfg))
             previous |= made_on_previous_task(run)
         out.append(ExperimentSummary(experiment, seeds, finals, bests, steps, walls, losses,
                                      _expectation(experiment, cfg), tuple(sorted(dtypes)), previous))
@@ -303,8 +304,18 @@ def describe(results: str | Path = "results") -> dict[str, str]:
             text += " Made on the previous definition of the task (kept until it is re-run)."
         if "bfloat16" in s.planning_dtypes:
             text += " Planned in bfloat16."
+        if "int8" in s.planning_dtypes:
+            text += " Planned with int8 hidden layers."
         out[s.experiment] = text
     return out
+
+
+def _planning_dtype(run: Path, run_cfg: dict) -> str:
+    """The dtype a run planned in: its config's, or for ``auto`` the one run_info records."""
+    dtype = str(run_cfg.get("planning_dtype", "float32"))
+    if dtype == "auto" and (run / "run_info.json").exists():
+        dtype = json.loads((run / "run_info.json").read_text()).get("planning", {}).get("dtype", dtype)
+    return dtype
 
 
 # The code an experiment's results depend on, for "changed since": the task's own module and
@@ -468,6 +479,11 @@ def write_report(results: str | Path = "results", details: bool = False) -> str:
                   "(`--set planning_dtype=bfloat16`). On obstacles_1_iter "
                   "and halfcheetah_1_iter, same seeds in float32 and bfloat16 are both in the "
                   "table: compare those rows for the effect on the returns."]
+    if any("(int8 planning)" in s.label for s in summaries):
+        lines += ["", "*int8 planning*: the MPC planner ran the model's hidden layers with int8 "
+                  "weights and dynamically quantized activations (`--set planning_dtype=int8`, or "
+                  "`auto` where it measured fastest). On obstacles_1_iter and halfcheetah_1_iter, "
+                  "same seeds in float32 and int8 are both in the table."]
     infos = [json.loads((r / "run_info.json").read_text()) for r in run_dirs(results) if (r / "run_info.json").exists()]
     # The model name alone does not tell machines apart (bf16 speed differs 5x between two
     # "Intel(R) Xeon(R) Processor"s); runs recorded before cpu_features existed say so.

@@ -80,6 +80,11 @@ EXPERIMENTS: list[Experiment] = [
     Experiment("halfcheetah_1_iter", "halfcheetah_multi_iter", ("num_iters=1",)),
     Experiment("halfcheetah_1_iter-planning_dtype-bfloat16", "halfcheetah_multi_iter",
                ("num_iters=1", "planning_dtype=bfloat16")),
+    # The same question for int8 hidden layers (planning_dtype int8), the faster dtype of
+    # CPUs without native bf16.
+    _variant("obstacles_1_iter", "planning_dtype", "int8"),
+    Experiment("halfcheetah_1_iter-planning_dtype-int8", "halfcheetah_multi_iter",
+               ("num_iters=1", "planning_dtype=int8")),
 ]
 
 

@@ -43,9 +43,13 @@ def bf16_refusal(cfg: ExperimentConfig, device_type: str) -> str | None:
 
 
 def check_planning_dtype(cfg: ExperimentConfig, device: torch.device) -> None:
-    """Refuse bfloat16 planning where bf16 matmuls are emulated, unless it is forced."""
+    """Refuse bfloat16 planning where bf16 matmuls are emulated, unless it is forced, and
+    int8 planning off CPU."""
     if (why := bf16_refusal(cfg, device.type)) is not None:
         raise ConfigError(why)
+    if cfg.algorithm == "mpc" and cfg.planning_dtype == "int8" and device.type != "cpu":
+        raise ConfigError(f"planning_dtype=int8 runs on CPU only (fbgemm), this run is on {device.type}; "
+                          "use --set planning_dtype=float32 or bfloat16")
 
 
 def default_out_dir(cfg: ExperimentConfig) -> Path:

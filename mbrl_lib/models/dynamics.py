@@ -247,6 +247,8 @@ class DynamicsModel(nn.Module):
         ``s + delta`` stay in float32, and outputs are float32. The copies are refreshed
         automatically whenever a parameter or a normalizer statistic changes (training step,
         update_normalizer, load_state_dict, .to()). Training always runs in float32.
+        ``torch.qint8`` (CPU only) runs the hidden layers with int8 weights and dynamically
+        quantized int8 activations (see :mod:`mbrl_lib.models.inference`).
         """
         self._engine.set_dtype(dtype)
 

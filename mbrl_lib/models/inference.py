@@ -33,7 +33,11 @@ implementations of the same function live in this module, and the tests hold the
   - **rows cut into blocks for an even thread load** (:func:`~mbrl_lib.models.ensemble.split_factor`:
     3 members on 2 threads would leave one thread idle a third of the time);
   - **bfloat16 ReLU on the int16 view** of the same bits (negative bf16 numbers are exactly
-    the negative int16s): about 4x faster on CPU than torch's bf16 ``relu_``.
+    the negative int16s): about 4x faster on CPU than torch's bf16 ``relu_``;
+  - **int8 hidden layers** (``torch.qint8``, CPU only): int8 weights, activations quantized
+    to int8 at every call (fbgemm's dynamic quantization). On the 2-core AVX2 AMD EPYC,
+    one thread, 3 x 1000 rows: 4.9 against 6.5 ms for the fp32 fused forward (1.34x), with
+    an error of 2.4% of the network output (relative norm). An approximation, so opt-in.
 
 The input normalization stays an explicit multiply-add: folding it into the first layer
 would lose precision through cancellation.
@@ -52,6 +56,7 @@ Example:
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any
 
 import torch
@@ -60,8 +65,10 @@ from torch import Tensor
 from mbrl_lib.models.ensemble import ACTIVATIONS, EnsembleMLP, bound_logvar, split_factor
 from mbrl_lib.models.normalizer import Normalizer
 
-INFERENCE_DTYPES = (torch.float32, torch.bfloat16)
-"""The matmul dtypes of :class:`FusedInference` (the state addition is always float32)."""
+INFERENCE_DTYPES = (torch.float32, torch.bfloat16, torch.qint8)
+"""The matmul dtypes of :class:`FusedInference` (the state addition is always float32).
+``torch.qint8``: int8 weights with dynamic int8 activations in the hidden layers, see
+:meth:`FusedInference._block_int8`."""
 
 
 def _pad16(n: int) -> int:
@@ -128,8 +135,9 @@ class FusedInference:
         self.chunk_rows: int | None = None
         self._act_inplace = ACTIVATIONS[ensemble.activation][1]
         self._version = 0
-        self._key: tuple | None = None
-        self._weights: dict[str, Any] = {}
+        # dtype -> (state key, prepared weights): switching dtypes (MPCPolicy sets its
+        # planning dtype for each decision) reuses what was prepared for each
+        self._prepared: dict[torch.dtype, tuple[tuple, dict[str, Any]]] = {}
         self._buffers: dict[tuple, Tensor] = {}
 
     def set_dtype(self, dtype: torch.dtype) -> None:
@@ -143,7 +151,7 @@ class FusedInference:
 
     def clear(self) -> None:
         """Free the prepared weights and the scratch buffers (rebuilt on demand)."""
-        self._weights, self._key = {}, None
+        self._prepared.clear()
         self._buffers.clear()
 
     def _state_key(self) -> tuple:
@@ -152,7 +160,7 @@ class FusedInference:
         # _version is bumped by the trainer as a second guard (a fused optimizer step does
         # not bump Tensor._version).
         ts = [*self.ensemble.parameters(), *self.ensemble.buffers(), *self.normalizer.buffers()]
-        return (self.dtype, self._version, *((t.data_ptr(), t._version) for t in ts))
+        return (self._version, *((t.data_ptr(), t._version) for t in ts))
 
     @torch.no_grad()
     def weights(self) -> dict[str, Any]:
@@ -169,8 +177,15 @@ class FusedInference:
         b_out * sigma_D + mu_D), its bias kept as a separate float32 term.
         """
         key = self._state_key()
-        if key == self._key:
-            return self._weights
+        cached = self._prepared.get(self.dtype)
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        if self.dtype == torch.qint8:
+            if self.ensemble.layers[0].weight.device.type != "cpu":
+                raise ValueError("int8 inference (torch.qint8) runs on CPU only; use float32 or "
+                                 "bfloat16 on this device")
+            self._prepared[self.dtype] = (key, self._int8_weights())
+            return self._prepared[self.dtype][1]
         dt = self.dtype
         nz, layers = self.normalizer, self.ensemble.layers
         f_one = float(ACTIVATIONS[self.ensemble.activation][0](torch.tensor(1.0)))
@@ -202,7 +217,40 @@ class FusedInference:
             prepared["b_lv"] = out_b[..., d:].contiguous()
             prepared["min_lv"] = self.ensemble.min_logvar.detach().clone()
             prepared["max_lv"] = self.ensemble.max_logvar.detach().clone()
-        self._weights, self._key = prepared, key
+        self._prepared[dt] = (key, prepared)
+        return prepared
+
+    def _int8_weights(self) -> dict[str, Any]:
+        """Per member: the hidden layers as packed int8 weights (one scale per output channel,
+        symmetric) with float32 biases; the output layer in float32, unnormalization folded in."""
+        nz, layers = self.normalizer, self.ensemble.layers
+        packed = []
+        for m in range(self.ensemble.ensemble_size):
+            member = []
+            for lay in layers[:-1]:
+                w = lay.weight.detach()[m].t().contiguous().float().cpu()    # (out, in)
+                scale = (w.abs().amax(dim=1).clamp_min(1e-12) / 127.0).double()
+                with warnings.catch_warnings():
+                    # PyTorch 2.15 deprecates creating quantized tensors (pytorch#184982);
+                    # fbgemm's packed int8 linear still needs one, and torch._int_mm measured
+                    # 1.8 GFLOP/s on CPU, no replacement. Revisit when the op is removed.
+                    warnings.filterwarnings("ignore", message=".*quantized tensor creation", category=UserWarning)
+                    qw = torch.quantize_per_channel(w, scale, torch.zeros(w.shape[0], dtype=torch.long), 0,
+                                                    torch.qint8)
+                member.append(torch.ops.quantized.linear_prepack(qw, lay.bias.detach()[m, 0].float().cpu()))
+            packed.append(member)
+        out_w, out_b = layers[-1].weight.detach(), layers[-1].bias.detach()
+        d = nz.obs_dim
+        scale_d = nz.delta_out_scale()
+        prepared: dict[str, Any] = dict(
+            packed=packed, w_mean=(out_w[..., :d] * scale_d).contiguous(),
+            b_mean=(out_b[..., :d] * scale_d + nz.delta_mean).contiguous(), scale_d=scale_d)
+        prepared["in_scale"], prepared["in_shift"] = nz.input_scale_shift()
+        if self.ensemble.gaussian:
+            prepared["w_lv"] = out_w[..., d:].contiguous()
+            prepared["b_lv"] = out_b[..., d:].contiguous()
+            prepared["min_lv"] = self.ensemble.min_logvar.detach().clone()
+            prepared["max_lv"] = self.ensemble.max_logvar.detach().clone()
         return prepared
 
     def _split_weights(self, c: dict[str, Any], k: int) -> dict[str, Any]:
@@ -261,6 +309,8 @@ class FusedInference:
     def _block(self, c: dict[str, Any], obs: Tensor, act: Tensor, noise: Tensor | None,
                out: Tensor | None = None) -> Tensor:
         """One row chunk; the result is a fresh tensor, or is written into ``out``."""
+        if self.dtype == torch.qint8:
+            return self._block_int8(c, obs, act, noise, out)
         dt = self.dtype
         dev = obs.device
         e, n, d = obs.shape
@@ -303,3 +353,40 @@ class FusedInference:
             out.copy_(nxt)
             return out
         return nxt
+
+    def _block_int8(self, c: dict[str, Any], obs: Tensor, act: Tensor, noise: Tensor | None,
+                    out: Tensor | None = None) -> Tensor:
+        """One row chunk with int8 hidden layers, a loop over members.
+
+        Each hidden layer is ``torch.ops.quantized.linear_dynamic`` (fbgemm on x86): the
+        float32 input is quantized to 8 bits per call (range from its min and max,
+        ``reduce_range`` to 7 bits so that AVX2 kernels without VNNI cannot saturate their
+        16-bit sums), multiplied with the int8 weights in int32 and returned as float32, ReLU
+        fused. The output layer and the state addition stay float32. Because the activation
+        range is taken per call, the result depends (within the quantization error) on which
+        rows are predicted together: row chunks or a different batch give slightly other
+        numbers; the same call repeated gives the same.
+        """
+        e, n, d = obs.shape
+        x = torch.cat([obs, act], dim=-1).mul_(c["in_scale"]).add_(c["in_shift"])   # normalized input
+        nxt = torch.add(obs, c["b_mean"], out=out) if out is not None else torch.add(obs, c["b_mean"])
+        relu = self.ensemble.activation == "relu"
+        for m in range(e):
+            h = x[m]
+            for packed in c["packed"][m]:
+                if relu:
+                    h = torch.ops.quantized.linear_relu_dynamic(h, packed, True)
+                else:
+                    h = self._act_inplace(torch.ops.quantized.linear_dynamic(h, packed, True))
+            nxt[m].addmm_(h, c["w_mean"][m])               # + sigma_D * (h @ W_out), float32
+            if noise is not None:
+                raw = torch.addmm(c["b_lv"][m], h, c["w_lv"][m])
+                logvar = bound_logvar(raw, c["min_lv"], c["max_lv"])
+                nxt[m].addcmul_(noise[m], logvar.mul_(0.5).exp_().mul_(c["scale_d"]))
+        return nxt
+
+    def __getstate__(self) -> dict[str, Any]:
+        # prepared weights and buffers are rebuilt on demand; packed int8 weights do not copy
+        state = self.__dict__.copy()
+        state.update(_prepared={}, _buffers={})
+        return state

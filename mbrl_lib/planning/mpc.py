@@ -20,7 +20,7 @@ from mbrl_lib.planning.imagination import (
 
 __all__ = ["MPCPolicy"]
 
-_PLANNING_DTYPES = (torch.float32, torch.bfloat16, torch.float16, torch.float64)
+_PLANNING_DTYPES = (torch.float32, torch.bfloat16, torch.float16, torch.float64, torch.qint8)
 
 
 class MPCPolicy:
