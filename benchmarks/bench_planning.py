@@ -6,7 +6,8 @@ What it measures (2 torch threads, set explicitly), as medians over interleaved 
   member's prediction for one candidate at one horizon step) for random shooting and
   4-iteration CEM, 1000 sequences, horizon 15, a 3-member 2x250 ensemble
   (``mbrl_lib.models.DynamicsModel``), the batched HalfCheetah-v0 reward, for 1 and 10
-  parallel episodes: with ``mbrl_lib.planning`` in fp32 and with bf16 matmuls, and with a
+  parallel episodes: with ``mbrl_lib.planning`` in fp32, with int8 hidden layers and (only on
+  CPUs with native bf16 matmuls, AMX or AVX512-BF16) with bf16 matmuls, and with a
   straightforward implementation in the style the assignment's starter code suggests
   (written below: a Python loop over members, each a separate ``nn.Sequential``, numpy
   arrays converted to torch and back at every step, the reward in numpy per step, one
@@ -51,7 +52,9 @@ OBS_DIM, ACT_DIM = 21, 6
 ENSEMBLE, HIDDEN = 3, (250, 250)
 NUM_SEQUENCES, HORIZON = 1000, 15
 CEM_ITERS, CEM_ELITES, CEM_ALPHA = 4, 20, 1.0
-TARGET_SPEEDUP, TARGET_FRACTION = 5.0, 0.60
+# Goals of the planning issue: fp32 planning at 85% of the machine's fp32 GEMM rate; the
+# fastest dtype 1.5x the straightforward implementation (3x on a CPU with AMX).
+TARGET_FRACTION = 0.85
 
 
 # ----------------------------------------------------------------------------- machine
@@ -255,9 +258,13 @@ def main(argv: list[str] | None = None) -> int:
 
     print("== planning benchmark (half-cheetah config)")
     print(f"cpu: {cpu_model()} ({os.cpu_count()} logical cpus; flags: {' '.join(cpu_features()) or 'none'})")
-    if not native_bf16_matmul():
-        print("note: this CPU has neither AMX nor AVX512-BF16, so bf16 matmuls are emulated and "
-              "the bf16 rows below are expected to be slower than fp32")
+    bf16 = native_bf16_matmul()
+    if not bf16:
+        print("bf16: skipped, this CPU has neither AMX nor AVX512-BF16 (bf16 matmuls are emulated "
+              "there, up to 100x slower than fp32)")
+    target_speedup = 3.0 if "amx_bf16" in cpu_features() else 1.5
+    dtypes = {"fp32": torch.float32, "int8": torch.qint8, **({"bf16": torch.bfloat16} if bf16 else {})}
+    impls = [f"ours {d}" for d in dtypes]
     print(f"python {platform.python_version()}, torch {torch.__version__}, numpy {np.__version__}, "
           f"torch threads {torch.get_num_threads()} (set explicitly), "
           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset (libgomp default)')}")
@@ -288,7 +295,7 @@ def main(argv: list[str] | None = None) -> int:
     for P in args.episodes:
         obs = rng.normal(size=(P, OBS_DIM)).astype(np.float32)
         for pname in ("RS", "CEM4"):
-            for impl, inf_dtype in (("ours fp32", None), ("ours bf16", torch.bfloat16)):
+            for impl, inf_dtype in ((f"ours {d}", dt) for d, dt in dtypes.items()):
                 if pname == "RS":
                     planner = RandomShooting(NUM_SEQUENCES, HORIZON, task.act_low, task.act_high, seed=0)
                 else:
@@ -314,11 +321,11 @@ def main(argv: list[str] | None = None) -> int:
             model.set_inference_dtype(torch.float32)
             return elapsed
 
-        variants[("forward", P, "fp32")] = lambda fwd=fwd: fwd(torch.float32)
-        variants[("forward", P, "bf16")] = lambda fwd=fwd: fwd(torch.bfloat16)
+        for d, dt in dtypes.items():
+            variants[("forward", P, d)] = lambda fwd=fwd, dt=dt: fwd(dt)
 
     mm_shapes = {"fp32 4096x256x256": (torch.float32, 4096, 256, 256),
-                 "bf16 4096x256x256": (torch.bfloat16, 4096, 256, 256),
+                 **({"bf16 4096x256x256": (torch.bfloat16, 4096, 256, 256)} if bf16 else {}),
                  "fp32 2048^3": (torch.float32, 2048, 2048, 2048)}
 
     for fn in variants.values():  # warm-up (allocator, weight caches, first-call costs)
@@ -348,7 +355,7 @@ def main(argv: list[str] | None = None) -> int:
     fastest = {k: min(v) for k, v in times.items()}
     mm_med = {k: statistics.median(v) for k, v in mm.items()}
     fp32_peak = max(mm_med["fp32 4096x256x256"], mm_med["fp32 2048^3"])
-    bf16_peak = mm_med["bf16 4096x256x256"]
+    bf16_peak = mm_med.get("bf16 4096x256x256")
     print("\nmatmul throughput (median GFLOP/s): " + ", ".join(f"{k}: {v:.0f}" for k, v in mm_med.items()))
 
     results: dict[str, object] = {"cpu": cpu_model(), "cpu_features": cpu_features(), "torch": torch.__version__, "threads": THREADS,
@@ -361,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
             iters = 1 if pname == "RS" else CEM_ITERS
             transitions = ENSEMBLE * NUM_SEQUENCES * HORIZON * iters * P
             base_t = med[(pname, P, "straightforward")]
-            for impl in ("straightforward", "ours fp32", "ours bf16"):
+            for impl in ("straightforward", *impls):
                 t = med[(pname, P, impl)]
                 gf = transitions * flops_row / t / 1e9
                 t_min = fastest[(pname, P, impl)]
@@ -372,21 +379,23 @@ def main(argv: list[str] | None = None) -> int:
                                         "speedup": base_t / t})
     print("\nmodel forward alone, (3, P*1000, .) per call:")
     for P in args.episodes:
-        for dt in ("fp32", "bf16"):
+        for dt in dtypes:
             t = med[("forward", P, dt)]
             gf = ENSEMBLE * NUM_SEQUENCES * P * flops_row / t / 1e9
-            print(f"  P={P:>2} {dt}: {1e3 * t:.2f} ms, {gf:.0f} GFLOP/s = {gf / fp32_peak:.0%} of fp32 matmul "
-                  f"({fp32_peak:.0f}), {gf / bf16_peak:.0%} of bf16 matmul ({bf16_peak:.0f})")
+            of_bf16 = f", {gf / bf16_peak:.0%} of bf16 matmul ({bf16_peak:.0f})" if bf16_peak else ""
+            print(f"  P={P:>2} {dt}: {1e3 * t:.2f} ms, {gf:.0f} GFLOP/s (fp32-equivalent) = {gf / fp32_peak:.0%} "
+                  f"of fp32 matmul ({fp32_peak:.0f}){of_bf16}")
             results[f"forward_P{P}_{dt}_gflops"] = gf
 
     print("\ntargets:")
     for P in args.episodes:
         for pname in ("RS", "CEM4"):
-            for impl in ("ours fp32", "ours bf16"):
+            best = min(impls, key=lambda i: med[(pname, P, i)])
+            for impl in impls:
                 s = med[(pname, P, "straightforward")] / med[(pname, P, impl)]
-                ok = "MET" if s >= TARGET_SPEEDUP else "not met"
-                print(f"  {pname:4} P={P:>2} {impl}: {s:.1f}x the straightforward implementation "
-                      f"(target {TARGET_SPEEDUP:.0f}x): {ok}")
+                ok = "MET" if s >= target_speedup else "not met"
+                print(f"  {pname:4} P={P:>2} {impl}: {s:.2f}x the straightforward implementation "
+                      f"(target for the fastest, here {best}: {target_speedup:.1f}x): {ok}")
     for P in args.episodes:
         t_fwd = med[("forward", P, "fp32")]
         gf_fwd = ENSEMBLE * NUM_SEQUENCES * P * flops_row / t_fwd / 1e9
@@ -396,6 +405,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  P={P:>2} fp32 model forwards: {gf_fwd / fp32_peak:.0%} of fp32 matmul throughput alone, "
               f"{gf_step / fp32_peak:.0%} over a whole RS planning step (target {TARGET_FRACTION:.0%}): {ok}")
         print(f"         share of the RS step spent in model forwards: {HORIZON * t_fwd / t_rs:.0%}")
+    fastest_dtype = min(dtypes, key=lambda d: sum(med[(p, P, f"ours {d}")] for p in ("RS", "CEM4") for P in args.episodes))
+    print(f"\nplanning_dtype auto would pick here: {fastest_dtype} (fastest summed over the rows above; "
+          "a run times its own model calls at start-up)")
+    results["fastest_dtype"] = fastest_dtype
 
     busy = np.asarray(quiet.seen)
     print(f"\nload: other runnable tasks before timed calls: median {np.median(busy):.2f}, max {busy.max():.2f} "

@@ -219,6 +219,8 @@ class FinalEvaluation:
     git_commit: str
     cpu_features: tuple[str, ...] | None
     """The CPU flags recorded in run_info.json (None for runs that predate that record)."""
+    dynamics_loss: float = float("nan")
+    """The last iteration's model training loss (equal in twins that trained the same model)."""
 
     @property
     def standard_error(self) -> float:
@@ -245,6 +247,7 @@ def final_evaluations(results: str | Path, experiment: str) -> dict[int, FinalEv
             wall_seconds=float(rows[-1]["wall_seconds"]),
             git_commit=str(info.get("git_commit", "")),
             cpu_features=None if flags is None else tuple(flags),
+            dynamics_loss=float(rows[-1].get("dynamics_loss", float("nan"))),
         )
     return dict(sorted(out.items()))
 
