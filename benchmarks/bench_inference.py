@@ -9,6 +9,9 @@ bench``). About a minute at the defaults. At the cheetah model size (3 members o
 * ``fused``: :class:`~mbrl_lib.models.inference.FusedInference`, every trick on;
 * ``fused without X``: the same with one trick taken out (folded bias and padding, padding
   alone, reused buffers, row chunks, row blocks for the thread load);
+* the mainstream alternatives, so that a hand-written trick has to beat them on this CPU:
+  ``torch.compile`` of the reference (inductor's generated C++), oneDNN's fused linear + ReLU
+  per member (``torch.ops.mkldnn._linear_pointwise``), and the int8 path (fbgemm);
 * the machine's own fp32 GEMM rate (4096x256 @ 256x256), the limit the fused path is held to.
 
 It prints medians, GFLOP/s, the share of the GEMM limit and, per trick, whether it measured
@@ -21,6 +24,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 from collections.abc import Callable
 from contextlib import ExitStack
 from unittest import mock
@@ -86,6 +90,27 @@ def _call(fn: Callable[[torch.Tensor, torch.Tensor], object], obs: torch.Tensor,
     return lambda: fn(obs, act)
 
 
+def onednn_forward(model: DynamicsModel) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """oneDNN's fused linear + ReLU for the hidden layers, one member after another."""
+    net, nz = model.ensemble, model.normalizer
+    hidden = [[(lay.weight[m].t().contiguous(), lay.bias[m, 0].contiguous()) for lay in net.layers[:-1]]
+              for m in range(net.ensemble_size)]
+    out_w = net.layers[-1].weight.detach()[..., :OBS]
+    out_b = net.layers[-1].bias.detach()[..., :OBS]
+
+    @torch.no_grad()
+    def forward(obs, act):
+        x = torch.cat([nz.normalize_obs(obs), nz.normalize_act(act)], -1)
+        outs = []
+        for m, layers in enumerate(hidden):
+            h = x[m]
+            for w, b in layers:
+                h = torch.ops.mkldnn._linear_pointwise(h, w, b, "relu", [], "")
+            outs.append(torch.addmm(out_b[m], h, out_w[m]))
+        return obs + nz.unnormalize_delta(torch.stack(outs))
+    return forward
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--threads", type=int, default=2)
@@ -112,6 +137,10 @@ def main(argv: list[str] | None = None) -> int:
               "100x slower than fp32 here; the int16 ReLU trick is bf16-only and not timed)")
 
     a, b, c = torch.randn(4096, 256), torch.randn(256, 256), torch.empty(4096, 256)
+    t0 = time.perf_counter()
+    compiled = torch.compile(lambda o, u: reference_next_states(model.ensemble, model.normalizer, o, u))
+    compiled(torch.randn(E, 8, OBS), torch.randn(E, 8, ACT))
+    print(f"torch.compile of the reference: {time.perf_counter() - t0:.0f} s to compile")
     gemm_flops = 2 * 4096 * 256 * 256
     ok = True
     for rows in (1000, 10000):
@@ -138,6 +167,11 @@ def main(argv: list[str] | None = None) -> int:
                 variants["fused without folded bias and padding"] = (_call(unfolded_forward(model), obs, act), inner)
                 variants["reference"] = (_call(lambda o, u: reference_next_states(model.ensemble, model.normalizer, o, u),
                                                obs, act), inner)
+                variants["alternative: torch.compile(reference)"] = (_call(compiled, obs, act), inner)
+                variants["alternative: oneDNN linear+ReLU"] = (_call(onednn_forward(model), obs, act), inner)
+                int8 = FusedInference(model.ensemble, model.normalizer)
+                int8.set_dtype(torch.qint8)
+                variants["alternative: int8 (fbgemm, approximate)"] = (_call(int8, obs, act), inner)
                 variants["GEMM 4096x256x256"] = ((lambda: torch.mm(a, b, out=c)), 10)
             med, _ = interleaved(variants, rounds=args.rounds)
             gemm = gemm_flops / med["GEMM 4096x256x256"] / 1e9 if "GEMM 4096x256x256" in med else None
@@ -158,6 +192,10 @@ def main(argv: list[str] | None = None) -> int:
             if "reference" in med:
                 print(f"  fused against reference: x{med['reference'] / fused:.2f}")
                 ok &= med["reference"] >= fused
+            for name, t in med.items():
+                if name.startswith("alternative"):
+                    verdict = "faster than fused" if t * GAIN <= fused else "not faster than fused"
+                    print(f"  {name[len('alternative: '):]:42s} x{t / fused:5.2f} the fused time: {verdict}")
     print("\nfused no slower than the reference at every size:", "met" if ok else "MISSED")
     return 0
 
