@@ -79,11 +79,12 @@ def choose_planning_dtype(model: DynamicsModel, rows: int, rounds: int = 5) -> t
     return _DTYPES[min(med, key=med.get)], med
 
 
-def planning_inference_dtype(cfg: ExperimentConfig, model: DynamicsModel) -> torch.dtype:
-    """The dtype ``cfg.planning_dtype`` stands for (``auto``: :func:`choose_planning_dtype`)."""
+def planning_inference_dtype(cfg: ExperimentConfig, model: DynamicsModel) -> tuple[torch.dtype, dict[str, float]]:
+    """The dtype ``cfg.planning_dtype`` stands for, and for ``auto`` the timings
+    :func:`choose_planning_dtype` chose it by (empty otherwise)."""
     if cfg.planning_dtype == "auto":
-        return choose_planning_dtype(model, _rows_per_call(cfg, model))[0]
-    return _DTYPES[cfg.planning_dtype]
+        return choose_planning_dtype(model, _rows_per_call(cfg, model))
+    return _DTYPES[cfg.planning_dtype], {}
 
 
 def _rows_per_call(cfg: ExperimentConfig, model: DynamicsModel) -> int:
@@ -100,7 +101,7 @@ def build_mpc_policy(cfg: ExperimentConfig, model: DynamicsModel, task, seed: in
     names (``auto`` is timed here; a run times it once, see :class:`MPCWithAggregation`).
     """
     if inference_dtype is None:
-        inference_dtype = planning_inference_dtype(cfg, model)
+        inference_dtype = planning_inference_dtype(cfg, model)[0]
     common = dict(
         num_sequences=cfg.mpc_num_action_sequences,
         horizon=cfg.mpc_horizon,
@@ -146,12 +147,7 @@ class MPCWithAggregation(Algorithm):
         self.model = build_model(cfg, self.task.obs_dim, self.task.act_dim, device)
         # planning_dtype auto: timed once per start of the run (a run continued on another
         # machine times it again there; run_info's planning entry says what was chosen)
-        self.dtype_timings_ms: dict[str, float] = {}
-        if cfg.planning_dtype == "auto":
-            self.inference_dtype, self.dtype_timings_ms = choose_planning_dtype(
-                self.model, _rows_per_call(cfg, self.model))
-        else:
-            self.inference_dtype = _DTYPES[cfg.planning_dtype]
+        self.inference_dtype, self.dtype_timings_ms = planning_inference_dtype(cfg, self.model)
         capacity = cfg.initial_batch_size + cfg.batch_size * cfg.num_iters + 10_000
         self.buffer = ReplayBuffer(self.task.obs_dim, self.task.act_dim, capacity)
         self.env_steps, self.losses = 0, []
@@ -231,8 +227,7 @@ def run_mpc(cfg: ExperimentConfig, folder: RunFolder, device: torch.device,
             "stay valid; for speed use --set planning_dtype=float32.", stacklevel=2)
     algorithm = MPCWithAggregation(cfg, device)
     planning = planning_cost(cfg, algorithm.model, algorithm.task)
-    planning["dtype"] = {torch.float32: "float32", torch.bfloat16: "bfloat16",
-                         torch.qint8: "int8"}[algorithm.inference_dtype]
+    planning["dtype"] = next(name for name, dt in _DTYPES.items() if dt == algorithm.inference_dtype)
     if algorithm.dtype_timings_ms:
         planning["dtype_ms_per_model_call"] = algorithm.dtype_timings_ms
     folder.update_info(planning=planning)

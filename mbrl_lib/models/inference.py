@@ -184,8 +184,30 @@ class FusedInference:
             if self.ensemble.layers[0].weight.device.type != "cpu":
                 raise ValueError("int8 inference (torch.qint8) runs on CPU only; use float32 or "
                                  "bfloat16 on this device")
-            self._prepared[self.dtype] = (key, self._int8_weights())
-            return self._prepared[self.dtype][1]
+            prepared = self._int8_weights()
+        else:
+            prepared = self._fused_weights()
+        self._prepared[self.dtype] = (key, prepared)
+        return prepared
+
+    def _float_terms(self) -> dict[str, Any]:
+        """What every dtype keeps in float32: the input normalization (x * scale + shift), the
+        output layer's bias with the unnormalization folded in (b_out * sigma_D + mu_D, (E, 1,
+        obs_dim)), sigma_D itself and, for a Gaussian head, the log-variance bias and bounds."""
+        nz, out = self.normalizer, self.ensemble.layers[-1]
+        d, out_b = nz.obs_dim, out.bias.detach()
+        scale_d = nz.delta_out_scale()                    # (obs_dim,) sigma_D + eps, 0 if constant
+        in_scale, in_shift = nz.input_scale_shift()
+        terms: dict[str, Any] = dict(b_mean=(out_b[..., :d] * scale_d + nz.delta_mean).contiguous(),
+                                     scale_d=scale_d, in_scale=in_scale, in_shift=in_shift)
+        if self.ensemble.gaussian:
+            terms["b_lv"] = out_b[..., d:].contiguous()
+            terms["min_lv"] = self.ensemble.min_logvar.detach().clone()
+            terms["max_lv"] = self.ensemble.max_logvar.detach().clone()
+        return terms
+
+    def _fused_weights(self) -> dict[str, Any]:
+        """:meth:`weights` for float32 and bfloat16: augmented, padded matrices."""
         dt = self.dtype
         nz, layers = self.normalizer, self.ensemble.layers
         f_one = float(ACTIVATIONS[self.ensemble.activation][0](torch.tensor(1.0)))
@@ -200,24 +222,17 @@ class FusedInference:
             w_aug[:, k, h] = 1.0 / channel           # carries the channel on (pre-activation 1)
             hidden.append(w_aug.to(dt))
             channel = f_one
-        out_w, out_b = layers[-1].weight.detach(), layers[-1].bias.detach()
+        out_w = layers[-1].weight.detach()
         d = nz.obs_dim
         k_out = _pad16(out_w.shape[1] + 1)                 # rows: last hidden width, augmented
-        scale_d = nz.delta_out_scale()                    # (obs_dim,) sigma_D + eps, 0 if constant
+        prepared = self._float_terms()
         w_mean = torch.zeros(out_w.shape[0], k_out, _pad16(d), dtype=dt, device=out_w.device)
-        w_mean[:, :out_w.shape[1], :d] = out_w[..., :d] * scale_d
-        b_mean = (out_b[..., :d] * scale_d + nz.delta_mean).contiguous()  # (E, 1, obs_dim) fp32
-        in_scale, in_shift = nz.input_scale_shift()
-        prepared: dict[str, Any] = dict(hidden=hidden, w_mean=w_mean, b_mean=b_mean, scale_d=scale_d,
-                                        in_scale=in_scale, in_shift=in_shift, split={})
+        w_mean[:, :out_w.shape[1], :d] = out_w[..., :d] * prepared["scale_d"]
+        prepared.update(hidden=hidden, w_mean=w_mean, split={})
         if self.ensemble.gaussian:
             w_lv = torch.zeros(out_w.shape[0], k_out, d, dtype=dt, device=out_w.device)
             w_lv[:, :out_w.shape[1]] = out_w[..., d:]
             prepared["w_lv"] = w_lv
-            prepared["b_lv"] = out_b[..., d:].contiguous()
-            prepared["min_lv"] = self.ensemble.min_logvar.detach().clone()
-            prepared["max_lv"] = self.ensemble.max_logvar.detach().clone()
-        self._prepared[dt] = (key, prepared)
         return prepared
 
     def _int8_weights(self) -> dict[str, Any]:
@@ -239,18 +254,12 @@ class FusedInference:
                                                     torch.qint8)
                 member.append(torch.ops.quantized.linear_prepack(qw, lay.bias.detach()[m, 0].float().cpu()))
             packed.append(member)
-        out_w, out_b = layers[-1].weight.detach(), layers[-1].bias.detach()
+        out_w = layers[-1].weight.detach()
         d = nz.obs_dim
-        scale_d = nz.delta_out_scale()
-        prepared: dict[str, Any] = dict(
-            packed=packed, w_mean=(out_w[..., :d] * scale_d).contiguous(),
-            b_mean=(out_b[..., :d] * scale_d + nz.delta_mean).contiguous(), scale_d=scale_d)
-        prepared["in_scale"], prepared["in_shift"] = nz.input_scale_shift()
+        prepared = self._float_terms()
+        prepared.update(packed=packed, w_mean=(out_w[..., :d] * prepared["scale_d"]).contiguous())
         if self.ensemble.gaussian:
             prepared["w_lv"] = out_w[..., d:].contiguous()
-            prepared["b_lv"] = out_b[..., d:].contiguous()
-            prepared["min_lv"] = self.ensemble.min_logvar.detach().clone()
-            prepared["max_lv"] = self.ensemble.max_logvar.detach().clone()
         return prepared
 
     def _split_weights(self, c: dict[str, Any], k: int) -> dict[str, Any]:
