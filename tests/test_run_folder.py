@@ -306,3 +306,39 @@ def test_changed_since_ignores_comments_docstrings_and_yaml_layout_but_not_code(
     (tmp_path / "pkg" / "gone.py").unlink()
     (tmp_path / "pkg" / "new.py").write_text("Y = 2\n")
     assert changed_since(commit, ("pkg",), root=tmp_path) == ["pkg/cfg2.yaml", "pkg/code.py", "pkg/gone.py"]
+    # Between two commits (a run continued at a later commit) the same rules hold.
+    git("add", "-A")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "the run went on here")
+    later = git("rev-parse", "HEAD").strip()
+    (tmp_path / "pkg" / "code.py").write_text("def g(x):\n    return x + 3\n")   # after both: not between
+    assert changed_since(commit, ("pkg",), root=tmp_path, until=later) == ["pkg/cfg2.yaml", "pkg/code.py",
+                                                                          "pkg/gone.py"]
+    assert changed_since(later, ("pkg",), root=tmp_path, until=later) == []
+    assert changed_since(later, ("pkg",), root=tmp_path) == ["pkg/code.py"]
+
+
+def test_provenance_lists_what_changed_between_the_segments_of_a_run(tmp_path):
+    # A run begun at 3ebb5bf and continued at 5b435ce (both in this repository's history):
+    # dynamics.py changed between them, so the later iterations ran other model code.
+    from mbrl_lib.experiments.report import provenance, provenance_table
+    from mbrl_lib.experiments.run_folder import changed_since
+
+    if changed_since("3ebb5bf", ("mbrl_lib/models",), until="5b435ce") is None:
+        pytest.skip("not a git checkout with the full history")
+    run = tmp_path / "halfcheetah_multi_iter" / "seed1"
+    run.mkdir(parents=True)
+    (run / "config.yaml").write_text("env_id: mbrl_lib/HalfCheetah-v0\nalgorithm: mpc\nnum_iters: 1\n")
+    segments = [{"git_commit": c, "git_dirty": False, "cpu": "AMD EPYC", "cpu_features": ["avx2"]}
+                for c in ("3ebb5bf11181f3c3fc2d97a5532d88ba194df766", "5b435ce26e2ba643898fae55d12d90bb4605cb32")]
+    (run / "run_info.json").write_text(json.dumps({"segments": segments}))
+    p = provenance(run)
+    assert "mbrl_lib/models/dynamics.py" in p.changed_between_segments
+    assert "mbrl_lib/envs/obstacles.py" not in p.changed_between_segments   # not the cheetah's code
+    one = tmp_path / "one"
+    one.mkdir()
+    (one / "config.yaml").write_text((run / "config.yaml").read_text())
+    (one / "run_info.json").write_text(json.dumps({"segments": segments[:1] * 2}))
+    assert provenance(one).changed_between_segments == ()
+    (run / "metrics.csv").write_text("iteration,eval_return\n0,1.0\n")        # finished: in the table
+    row = next(line for line in provenance_table(tmp_path).splitlines() if "seed1" in line)
+    assert "3ebb5bf1, 5b435ce2" in row and "between its segments:" in row and "models/dynamics.py" in row

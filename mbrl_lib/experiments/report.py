@@ -9,6 +9,7 @@ below are computed from those files, never typed in.
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
 from dataclasses import dataclass
@@ -402,6 +403,10 @@ class Provenance:
     changed_since: tuple[str, ...] | None
     """Files of :func:`code_paths` that differ between the run's last commit and this checkout
     (None: cannot be told here, e.g. no git or the commit is unknown)."""
+    changed_between_segments: tuple[str, ...] | None
+    """Files of :func:`code_paths` that differ between the commits of two consecutive segments:
+    the run's later iterations were made with other code than its earlier ones (None: cannot be
+    told here; empty for a run made at one commit)."""
 
 
 def provenance(run: str | Path) -> Provenance:
@@ -415,26 +420,43 @@ def provenance(run: str | Path) -> Provenance:
     machines = tuple(dict.fromkeys(
         f"{s.get('cpu', '?')} [{' '.join(s['cpu_features']) if 'cpu_features' in s else 'features not recorded'}]"
         for s in segments))
+    paths = code_paths(cfg)
     last = commits[-1] if commits and commits[-1] != "?" else None
-    changed = changed_since(last, code_paths(cfg))
+    changed = changed_since(last, paths)
+    between: set[str] | None = set()
+    for earlier, later in itertools.pairwise(commits):
+        step = None if "?" in (earlier, later) else changed_since(earlier, paths, until=later)
+        if step is None:
+            between = None
+            break
+        between.update(step)
     return Provenance(run, commits, any(bool(s.get("git_dirty")) for s in segments), machines,
-                      None if changed is None else tuple(changed))
+                      None if changed is None else tuple(changed),
+                      None if between is None else tuple(sorted(between)))
+
+
+def _changed_files_text(files: tuple[str, ...] | None) -> str:
+    if files is None:
+        return "unknown here"
+    if not files:
+        return "no"
+    shown = ", ".join(f.removeprefix("mbrl_lib/") for f in files[:4])
+    more = f" and {len(files) - 4} more" if len(files) > 4 else ""
+    return f"{len(files)} files: {shown}{more}"
 
 
 def provenance_table(results: str | Path = "results") -> str:
-    """A markdown table: per finished run, its commits, machines and what changed since."""
+    """A markdown table: per finished run, its commits, machines and what changed since (and,
+    for a run continued at another commit, what changed between its segments)."""
     lines = ["| run | commit(s) | machine(s) | code changed since |", "| --- | --- | --- | --- |"]
     for run in run_dirs(results):
         p = provenance(run)
         commits = ", ".join(c[:8] for c in p.commits) + (" (uncommitted changes)" if p.dirty else "")
-        if p.changed_since is None:
-            changed = "unknown here"
-        elif not p.changed_since:
-            changed = "no"
-        else:
-            shown = ", ".join(f.removeprefix("mbrl_lib/") for f in p.changed_since[:4])
-            more = f" and {len(p.changed_since) - 4} more" if len(p.changed_since) > 4 else ""
-            changed = f"{len(p.changed_since)} files: {shown}{more}"
+        changed = _changed_files_text(p.changed_since)
+        if p.changed_between_segments is None:
+            changed += "; between its segments: unknown here"
+        elif p.changed_between_segments:
+            changed += f"; between its segments: {_changed_files_text(p.changed_between_segments)}"
         across = " (continued on another machine)" if len(p.machines) > 1 else ""
         lines.append(f"| {run.parent.name}/{run.name} | {commits} | {'; '.join(p.machines)}{across} | {changed} |")
     return "\n".join(lines) + "\n"

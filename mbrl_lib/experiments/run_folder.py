@@ -428,10 +428,11 @@ def code_version() -> dict[str, Any]:
             "git_dirty": None if status is None else bool(status.strip())}
 
 
-def changed_since(commit: str | None, paths: tuple[str, ...], root: Path = _ROOT) -> list[str] | None:
+def changed_since(commit: str | None, paths: tuple[str, ...], root: Path = _ROOT,
+                  until: str | None = None) -> list[str] | None:
     """Files under ``paths`` (relative to the repository at ``root``, by default the library's
-    checkout) whose code differs between ``commit`` and the checked-out tree; None when that
-    cannot be told (no git, or an unknown commit).
+    checkout) whose code differs between ``commit`` and the checked-out tree, or the commit
+    ``until`` when given; None when that cannot be told (no git, or an unknown commit).
 
     Files added since are left out: a file that did not exist when the run was made cannot
     have changed it, and code that starts using one changes an existing file, which counts.
@@ -441,13 +442,18 @@ def changed_since(commit: str | None, paths: tuple[str, ...], root: Path = _ROOT
     """
     if not commit:
         return None
-    out = _git("diff", "--name-only", "--diff-filter=a", commit, "--", *paths, root=root)
+    target = () if until is None else (until,)
+    out = _git("diff", "--name-only", "--diff-filter=a", commit, *target, "--", *paths, root=root)
     if out is None:
         return None
     changed = []
     for name in (line for line in out.splitlines() if line.strip()):
-        old, new = _git("show", f"{commit}:{name}", root=root), root / name
-        if old is None or not new.exists() or not same_code(name, old, new.read_text()):
+        old = _git("show", f"{commit}:{name}", root=root)
+        if until is None:
+            new = (root / name).read_text() if (root / name).exists() else None
+        else:
+            new = _git("show", f"{until}:{name}", root=root)
+        if old is None or new is None or not same_code(name, old, new):
             changed.append(name)
     return changed
 
