@@ -4,7 +4,7 @@
     mbrl run [CONFIG] --resume DIR [--hours H]                      continue an interrupted run
     mbrl plot DIR [DIR ...] [--metric eval_return] [--output FILE]  learning curves of run folders
     mbrl report RESULTS_DIR [--output FILE]                         results table vs expectations
-    mbrl reproduce [--only NAME] [--seeds 1,2,3] [--hours H] [--engine local|ray] [--dry-run] [--beyond]
+    mbrl reproduce [--only NAME [--exact]] [--seeds 1,2,3] [--hours H] [--engine local|ray] [--dry-run] [--beyond]
                                                                     every full-scale run into results/
     mbrl sweep CONFIG --seeds 1 2 3 [--grid key=v1,v2]... [--set key=value]... --out DIR
                [--engine local|ray] [--address ADDRESS] [--cpus-per-run N]   seeds x grid, one folder each
@@ -55,6 +55,8 @@ def _parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("reproduce", help="run every full-scale experiment into results/ (resumes)")
     rep.add_argument("--results", default="results", help="results folder")
     rep.add_argument("--only", default=None, help="only experiments whose name contains this")
+    rep.add_argument("--exact", action="store_true",
+                     help="--only names one experiment exactly (not the variants that contain its name)")
     rep.add_argument("--seeds", default="1", help="comma-separated seeds (default 1)")
     rep.add_argument("--set", dest="overrides", action="extend", nargs="+", default=[], metavar="KEY=VALUE",
                      help="extra overrides for every run (e.g. num_threads=1)")
@@ -213,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
 
             seeds = tuple(int(x) for x in args.seeds.split(","))
             return reproduce(args.results, args.only, seeds, args.dry_run, tuple(args.overrides), args.hours,
-                             args.engine, args.address, args.cpus_per_run, args.beyond)
+                             args.engine, args.address, args.cpus_per_run, args.beyond, args.exact)
         if args.command == "sweep":
             return _sweep(args)
         if args.command == "configs":

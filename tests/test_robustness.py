@@ -11,6 +11,7 @@ import textwrap
 import numpy as np
 import pytest
 import torch
+import yaml
 
 from mbrl_lib.cli import main as mbrl
 from mbrl_lib.errors import NumericalError
@@ -312,3 +313,43 @@ def test_configs_reproduce_dry_run_and_report_commands(tmp_path, capsys, monkeyp
     assert "| obstacles_1_iter |" in text and "## Provenance" in text
     assert mbrl(["reproduce", "--results", str(tmp_path), "--only", "obstacles_1_iter", "--dry-run"]) == 0
     assert capsys.readouterr().out.startswith("[partial]") is False   # 1 of 1 iteration: done
+
+
+def test_reproduce_exact_and_the_listing_says_what_is_left(tmp_path, capsys):
+    # --only matches names containing it; --exact picks the one experiment of that name.
+    assert mbrl(["reproduce", "--results", str(tmp_path), "--only", "halfcheetah_cem", "--dry-run"]) == 0
+    assert len(capsys.readouterr().out.splitlines()) == 2                # CEM-4 and its CEM-2 variant
+    assert mbrl(["reproduce", "--results", str(tmp_path), "--only", "halfcheetah_cem", "--exact", "--dry-run"]) == 0
+    (line,) = capsys.readouterr().out.splitlines()
+    assert "--out" in line and line.split("--out ")[1].startswith(f"{tmp_path}/halfcheetah_cem/seed1 ")
+    assert mbrl(["reproduce", "--only", "halfcheetah_ce", "--exact", "--dry-run"]) == 2
+    assert "names none of" in capsys.readouterr().err
+    assert mbrl(["reproduce", "--exact", "--dry-run"]) == 2
+    assert "--exact needs --only NAME" in capsys.readouterr().err
+
+    # Folders as the runner leaves them (only what the listing reads): seed 1 finished in
+    # 2 h, seed 2 stopped by a budget after 2 of the config's iterations, 600 s the last.
+    cfg = load_config("obstacles_multi_iter").to_dict()
+    n = int(cfg["num_iters"])
+    info = {"segments": [{"cpu": "Test CPU", "torch_threads": 1}], "task_revision": 2}
+    header = "iteration,eval_return,iter_seconds,wall_seconds\n"
+    for seed, rows in ((1, n), (2, 2)):
+        run = tmp_path / "obstacles_multi_iter" / f"seed{seed}"
+        run.mkdir(parents=True)
+        (run / "config.yaml").write_text(yaml.safe_dump(cfg))
+        (run / "run_info.json").write_text(json.dumps(info))
+        (run / "metrics.csv").write_text(header + "".join(f"{i},-30,600,{7200 * (i + 1) / n}\n" for i in range(rows)))
+    assert mbrl(["reproduce", "--results", str(tmp_path), "--only", "obstacles_multi_iter", "--seeds", "1,2,3",
+                 "--dry-run"]) == 0
+    done, partial, missing = capsys.readouterr().out.splitlines()
+    assert done.startswith("[done   ]") and "#" not in done
+    assert partial.startswith("[partial]") and partial.endswith(
+        f"# {n - 2} of {n} iterations left: about {(n - 2) * 600 / 3600:.1f} h at the pace of its last "
+        "(Test CPU, 1 thread)")
+    assert missing.startswith("[missing]") and missing.endswith("# seed1 took 2.0 h (Test CPU, 1 thread)")
+    # a finished run on an older definition of its task says how to remake it
+    info["task_revision"] = 1
+    (tmp_path / "obstacles_multi_iter" / "seed1" / "run_info.json").write_text(json.dumps(info))
+    assert mbrl(["reproduce", "--results", str(tmp_path), "--only", "obstacles_multi_iter", "--dry-run"]) == 0
+    (old,) = capsys.readouterr().out.splitlines()
+    assert old.startswith("[done   ]") and f"git rm -r {tmp_path}/obstacles_multi_iter/seed1" in old

@@ -3,7 +3,9 @@
 ``mbrl reproduce`` runs them one after another into ``results/<experiment>/seed<N>/``: a run
 that is missing starts, one that was interrupted resumes from its checkpoint, one that is
 finished is skipped. ``--only PATTERN`` restricts to experiment names containing PATTERN;
-``--dry-run`` prints the commands. Runs are sequential on purpose: two torch jobs side by side
+``--exact`` makes it the one experiment of that name (``--only halfcheetah_cem --exact`` leaves out
+``halfcheetah_cem-cem_num_iters-2``). ``--dry-run`` prints the commands, each with what its
+earlier iterations or other seeds took, where the results folder holds a measurement. Runs are sequential on purpose: two torch jobs side by side
 on a small machine slow each other down far more than twice.
 
 ``--beyond`` takes the queue of :data:`BEYOND_ASSIGNMENTS` instead: the experiments of the book
@@ -106,18 +108,24 @@ BEYOND_ASSIGNMENTS: list[Experiment] = [
 
 
 def specs(results: str | Path = "results", only: str | None = None, seeds=(1,),
-          extra: tuple[str, ...] = (), beyond: bool = False) -> list[RunSpec]:
+          extra: tuple[str, ...] = (), beyond: bool = False, exact: bool = False) -> list[RunSpec]:
     """The queue as :class:`~mbrl_lib.experiments.sweep.RunSpec` s, every config checked first.
 
-    ``beyond``: the queue of :data:`BEYOND_ASSIGNMENTS` instead of the assignments' one.
+    ``only``: experiments whose name contains it (a glob pattern), or, with ``exact``, the one
+    experiment of that name. ``beyond``: the queue of :data:`BEYOND_ASSIGNMENTS` instead of the
+    assignments' one.
     """
     from mbrl_lib.experiments.config import ConfigError, load_config
 
     pool = BEYOND_ASSIGNMENTS if beyond else EXPERIMENTS
-    chosen = [e for e in pool if only is None or fnmatch.fnmatch(e.label, f"*{only}*")]
+    if exact and only is None:
+        raise ConfigError("--exact needs --only NAME: the experiment to run")
+    chosen = [e for e in pool
+              if only is None or (e.label == only if exact else fnmatch.fnmatch(e.label, f"*{only}*"))]
     if not chosen:
         hint = "" if beyond else " (the experiments past the assignments need --beyond)"
-        raise ConfigError(f"--only {only!r} matches none of {[e.label for e in pool]}{hint}")
+        what = "names" if exact else "matches"
+        raise ConfigError(f"--only {only!r} {what} none of {[e.label for e in pool]}{hint}")
     resumable = tuple(o for o in extra if o.split("=")[0] in RESUMABLE_KEYS)
     queue = []
     for exp in chosen:
@@ -134,7 +142,8 @@ def command(exp: Experiment, seed: int, results: Path) -> list[str]:
 
 def reproduce(results: str | Path = "results", only: str | None = None, seeds=(1,), dry_run: bool = False,
               extra: tuple[str, ...] = (), hours: float | None = None, engine: str = "local",
-              address: str | None = None, cpus_per_run: int = 1, beyond: bool = False) -> int:
+              address: str | None = None, cpus_per_run: int = 1, beyond: bool = False,
+              exact: bool = False) -> int:
     """Run (or resume, or skip) every chosen experiment and seed; returns an exit code.
 
     Each run is exactly what the printed ``mbrl run`` command would do (that command is what
@@ -145,7 +154,7 @@ def reproduce(results: str | Path = "results", only: str | None = None, seeds=(1
     results = Path(results)
     if engine == "ray" and not any(o.startswith("num_threads=") for o in extra):
         extra = (*extra, f"num_threads={cpus_per_run}")    # one torch thread per CPU Ray gives a run
-    queue = specs(results, only, seeds, extra, beyond)
+    queue = specs(results, only, seeds, extra, beyond, exact)
     deadline = None if hours is None else time.monotonic() + hours * 3600
     states = [status(spec.out, load_spec_config(spec).num_iters) for spec in queue]
     for n, spec in enumerate(queue):     # in queue order, each run's state and command
@@ -154,7 +163,7 @@ def reproduce(results: str | Path = "results", only: str | None = None, seeds=(1
             print(f"[skipped] {spec.label} seed {spec.seed}: {why}", flush=True)
             continue
         args = spec.resume_command() if states[n] == "partial" else spec.command()
-        print(f"[{states[n]:7s}] {shlex.join(args)}", flush=True)
+        print(f"[{states[n]:7s}] {shlex.join(args)}{_pace(spec, states[n])}", flush=True)
     if dry_run:
         return 0
     if engine != "local":
@@ -180,6 +189,47 @@ def reproduce(results: str | Path = "results", only: str | None = None, seeds=(1
             _left_over(queue[n:])
             return 0
     return 0
+
+
+def _pace(spec: RunSpec, state: str) -> str:
+    """A shell comment for the queue listing: what the rest of this run should take, from what
+    the results folder measured (its own last iteration, or a finished seed of the same
+    experiment), and where that was measured; empty when nothing was.
+    """
+    import json
+
+    from mbrl_lib.experiments.budget import estimate_iteration_seconds
+    from mbrl_lib.experiments.run_folder import read_metrics
+
+    def where(run: Path) -> str:
+        info = json.loads((run / "run_info.json").read_text()) if (run / "run_info.json").exists() else {}
+        last = (info.get("segments") or [info])[-1]
+        threads = last.get("torch_threads")
+        return f"{last.get('cpu', 'machine not recorded')}, {threads} thread{'s' if threads != 1 else ''}"
+
+    try:
+        cfg = load_spec_config(spec)
+        if state == "done":
+            from mbrl_lib.experiments.report import made_on_previous_task
+
+            if made_on_previous_task(spec.out):
+                return (f"  # made on a previous definition of {cfg.env_id} (mbrl_lib.envs.TASK_REVISIONS): "
+                        f"to remake it, remove its folder (git rm -r {spec.out}) and run again")
+            return ""
+        if state == "partial":
+            rows = read_metrics(spec.out / "metrics.csv")
+            left = cfg.num_iters - len(rows)
+            hours = left * estimate_iteration_seconds(cfg, rows) / 3600
+            return (f"  # {left} of {cfg.num_iters} iterations left: about {hours:.1f} h at the pace of its "
+                    f"last ({where(spec.out)})")
+        if state == "missing":
+            for other in sorted((Path(spec.root) / spec.label).glob("seed*")):
+                if other != spec.out and status(other, cfg.num_iters) == "done":
+                    hours = float(read_metrics(other / "metrics.csv")[-1]["wall_seconds"]) / 3600
+                    return f"  # {other.name} took {hours:.1f} h ({where(other)})"
+    except (OSError, ValueError, KeyError, IndexError):
+        return ""                                   # a listing never fails on an odd folder
+    return ""
 
 
 def _cannot_run_here(cfg) -> str | None:
