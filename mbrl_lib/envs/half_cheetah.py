@@ -10,8 +10,10 @@ loaded at run time.
   centre, not the whole robot's), recomputed from the new qpos after the step. The course's
   environment reads ``get_body_com("torso")`` there, which is the torso body's frame origin
   (``data.xpos``), not its centre of mass: a known difference, kept because changing the
-  observation would redefine the task under the committed cheetah runs; the reward does not
-  read these components.
+  observation would redefine the task under the committed cheetah runs. The reward does not
+  read these components, and both are functions of qpos[:3] (root x, z and pitch), which the
+  observation holds: the centre of mass is a fixed 15.4 cm from the frame origin in the
+  torso's frame (``model.body_ipos``), so the two observations carry the same information.
   qpos order: rootx, rootz, rooty, bthigh, bshin, bfoot, fthigh, fshin, ffoot.
 * action in ``[-1, 1]^6`` (out-of-range actions are clipped).
 * reward, all from the NEW observation: ``qvel[0]`` (forward velocity) minus 10 for each of
