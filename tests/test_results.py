@@ -160,3 +160,22 @@ def test_the_cem_expectation_covers_both_iteration_counts():
     assert _expectation("halfcheetah_cem", cfg) is EXPECTED["halfcheetah_cem"]
     assert _expectation("halfcheetah_cem-cem_num_iters-2", cfg) is EXPECTED["halfcheetah_cem"]
     assert _expectation("halfcheetah_1_iter", cfg) is None
+
+
+def test_wall_time_says_when_it_mixes_machines(tmp_path):
+    # Two seeds of one experiment made on different CPUs: their mean wall time mixes speeds.
+    cfg = {"env_id": "mbrl_lib/Obstacles-v0", "algorithm": "mpc", "num_iters": 1}
+    header = "iteration,env_steps,eval_return,iter_seconds,wall_seconds\n"
+    for seed, cpu, seconds in ((1, "AMD EPYC", 60.0), (2, "Intel(R) Xeon(R) Processor", 180.0)):
+        run = tmp_path / "obstacles_1_iter" / f"seed{seed}"
+        run.mkdir(parents=True)
+        (run / "config.yaml").write_text(yaml.safe_dump({**cfg, "seed": seed}))
+        (run / "metrics.csv").write_text(header + f"0,5000,-27.0,{seconds},{seconds}\n")
+        (run / "run_info.json").write_text(json.dumps({"segments": [{"cpu": cpu, "cpu_features": ["avx2"]}]}))
+    (s,) = summarize(tmp_path)
+    assert s.cpus == ("AMD EPYC [avx2]", "Intel(R) Xeon(R) Processor [avx2]")
+    assert s.wall_text == "2.0 min (runs on 2 kinds of machine)"
+    assert "| 2.0 min (runs on 2 kinds of machine) |" in write_report(tmp_path)
+    (tmp_path / "obstacles_1_iter" / "seed2" / "run_info.json").write_text(
+        json.dumps({"segments": [{"cpu": "AMD EPYC", "cpu_features": ["avx2"]}]}))
+    assert summarize(tmp_path)[0].wall_text == "2.0 min"

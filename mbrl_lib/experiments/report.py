@@ -69,6 +69,17 @@ class ExperimentSummary:
     env_steps_per_seed: tuple[int, ...] = ()
     """Every run's environment steps (``env_steps`` is the last run's; episodes that end early
     make them differ between seeds)."""
+    cpus: tuple[str, ...] = ()
+    """The machines the runs were made on (every segment's CPU model and flags, as in the
+    provenance table), without repeats: a mean wall time over several mixes their speeds."""
+
+    @property
+    def wall_text(self) -> str:
+        """The mean wall time over the seeds, saying when it mixes CPUs."""
+        if not self.wall_seconds:
+            return ""
+        mixed = f" (runs on {len(self.cpus)} kinds of machine)" if len(self.cpus) > 1 else ""
+        return f"{np.mean(self.wall_seconds) / 60:.1f} min{mixed}"
 
     @property
     def env_steps_text(self) -> str:
@@ -181,6 +192,7 @@ def summarize(results: str | Path) -> list[ExperimentSummary]:
         cfg = yaml.safe_load((runs[0] / "config.yaml").read_text())
         finals, bests, walls, losses, seeds, steps, all_steps = [], [], [], [], [], 0, []
         dtypes: set[str] = set()
+        cpus: dict[str, None] = {}
         previous = False
         for run in runs:
             rows = read_metrics(run / "metrics.csv")
@@ -198,9 +210,12 @@ def summarize(results: str | Path) -> list[ExperimentSummary]:
             if run_cfg.get("algorithm") == "mpc":
                 dtypes |= _planning_dtypes(run, run_cfg)
             previous |= made_on_previous_task(run)
+            if (run / "run_info.json").exists():
+                info = json.loads((run / "run_info.json").read_text())
+                cpus.update((_machine(seg), None) for seg in info.get("segments") or [info])
         out.append(ExperimentSummary(experiment, seeds, finals, bests, steps, walls, losses,
                                      _expectation(experiment, cfg), tuple(sorted(dtypes)), previous,
-                                     tuple(all_steps)))
+                                     tuple(all_steps), tuple(cpus)))
     return out
 
 
@@ -409,6 +424,12 @@ class Provenance:
     told here; empty for a run made at one commit)."""
 
 
+def _machine(segment: dict) -> str:
+    """One run segment's CPU model and flags, e.g. ``AMD EPYC [avx2]``."""
+    flags = " ".join(segment["cpu_features"]) if "cpu_features" in segment else "features not recorded"
+    return f"{segment.get('cpu', '?')} [{flags}]"
+
+
 def provenance(run: str | Path) -> Provenance:
     from mbrl_lib.experiments.run_folder import changed_since
 
@@ -417,9 +438,7 @@ def provenance(run: str | Path) -> Provenance:
     cfg = yaml.safe_load((run / "config.yaml").read_text())
     segments = info.get("segments") or [info]       # runs from before segments: one
     commits = tuple(dict.fromkeys(str(s.get("git_commit") or "?") for s in segments))
-    machines = tuple(dict.fromkeys(
-        f"{s.get('cpu', '?')} [{' '.join(s['cpu_features']) if 'cpu_features' in s else 'features not recorded'}]"
-        for s in segments))
+    machines = tuple(dict.fromkeys(_machine(s) for s in segments))
     paths = code_paths(cfg)
     last = commits[-1] if commits and commits[-1] != "?" else None
     changed = changed_since(last, paths)
@@ -530,10 +549,9 @@ def write_report(results: str | Path = "results", details: bool = False) -> str:
         model_only = all(math.isnan(v) for v in s.final) and s.loss_at_500
         if model_only or (s.expectation and s.expectation.metric == "loss_at_500"):
             final = "loss at step 500: " + ", ".join(f"{v:.3f}" for v in s.loss_at_500)
-        wall = f"{np.mean(s.wall_seconds) / 60:.1f} min" if s.wall_seconds else ""
         lines.append(
             f"| {s.label} | {expected} | {final} | {_mean_spread(s.best)} | "
-            f"{', '.join(map(str, s.seeds))} | {s.env_steps_text} | {wall} | {s.verdict} |"
+            f"{', '.join(map(str, s.seeds))} | {s.env_steps_text} | {s.wall_text} | {s.verdict} |"
         )
         if s.experiment == "halfcheetah_multi_iter" and (row := _experiment_one_row(results)):
             lines.append(row)
