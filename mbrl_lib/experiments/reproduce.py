@@ -3,10 +3,11 @@
 ``mbrl reproduce`` runs them one after another into ``results/<experiment>/seed<N>/``: a run
 that is missing starts, one that was interrupted resumes from its checkpoint, one that is
 finished is skipped. ``--only PATTERN`` restricts to experiment names containing PATTERN;
-``--exact`` makes it the one experiment of that name (``--only halfcheetah_cem --exact`` leaves out
-``halfcheetah_cem-cem_num_iters-2``). ``--dry-run`` prints the commands, each with what its
-earlier iterations or other seeds took, where the results folder holds a measurement. Runs are sequential on purpose: two torch jobs side by side
-on a small machine slow each other down far more than twice.
+``--exact`` makes it the one experiment of that name (``--only halfcheetah_cem --exact``
+leaves out ``halfcheetah_cem-cem_num_iters-2``). ``--dry-run`` prints the commands, each with
+what its earlier iterations or other seeds took where the results folder holds a measurement.
+Runs are sequential on purpose: two torch jobs side by side on a small machine slow each other
+down far more than twice.
 
 ``--beyond`` takes the queue of :data:`BEYOND_ASSIGNMENTS` instead: the experiments of the book
 that go past the assignments (iCEM, MPPI, PETS-style planning on the cheetah; the hopper).
