@@ -179,3 +179,21 @@ def test_wall_time_says_when_it_mixes_machines(tmp_path):
     (tmp_path / "obstacles_1_iter" / "seed2" / "run_info.json").write_text(
         json.dumps({"segments": [{"cpu": "AMD EPYC", "cpu_features": ["avx2"]}]}))
     assert summarize(tmp_path)[0].wall_text == "2.0 min"
+
+
+def test_seed_runs_lists_every_seed_in_numeric_order(tmp_path):
+    from mbrl_lib.experiments.report import run_progress, seed_runs
+
+    header = "iteration,env_steps,eval_return\n"
+    for seed, rows in ((10, 2), (2, 1), (1, 2)):
+        run = tmp_path / "toy" / f"seed{seed}"
+        run.mkdir(parents=True)
+        (run / "config.yaml").write_text(yaml.safe_dump({"seed": seed, "num_iters": 2}))
+        (run / "metrics.csv").write_text(header + "".join(f"{i},{100 * (i + 1)},-1\n" for i in range(rows)))
+    (tmp_path / "toy" / "seed3").mkdir()  # started, no iteration logged yet: not a run with results
+    (tmp_path / "toy" / "seedling").mkdir()  # not a seed folder
+    runs = seed_runs(tmp_path, "toy")
+    assert [r.name for r in runs] == ["seed1", "seed2", "seed10"]
+    assert [run_progress(r) for r in runs] == [(2, 2), (1, 2), (2, 2)]
+    assert run_dirs(tmp_path) == [tmp_path / "toy" / "seed1", tmp_path / "toy" / "seed10"]  # finished only
+    assert seed_runs(tmp_path, "missing") == []

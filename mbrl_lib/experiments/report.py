@@ -128,11 +128,27 @@ def _mean_spread(values: list[float]) -> str:
     return f"{np.mean(values):.1f} +- {np.std(values, ddof=1):.1f}"
 
 
-def _progress(run: Path) -> tuple[int, int]:
-    """(iterations in metrics.csv, iterations the run's config asks for)."""
+def run_progress(run: str | Path) -> tuple[int, int]:
+    """(iterations in metrics.csv, iterations the run's config asks for); the run has finished
+    when the first reaches the second."""
+    run = Path(run)
     cfg = yaml.safe_load((run / "config.yaml").read_text()) if (run / "config.yaml").exists() else {}
     rows = read_metrics(run / "metrics.csv") if (run / "metrics.csv").exists() else []
     return len(rows), int(cfg.get("num_iters", 0) or 0)
+
+
+def seed_runs(results: str | Path, experiment: str) -> list[Path]:
+    """Every run folder ``results/<experiment>/seed<N>`` that holds a metrics.csv, finished or
+    not, in the order of N (seed10 after seed2).
+
+    >>> seed_runs("/nonexistent", "halfcheetah_multi_iter")
+    []
+    """
+    folder = Path(results) / experiment
+    if not folder.is_dir():
+        return []
+    runs = [d for d in folder.glob("seed*") if d.name[4:].isdigit() and (d / "metrics.csv").is_file()]
+    return sorted(runs, key=lambda d: int(d.name[4:]))
 
 
 def run_dirs(results: str | Path) -> list[Path]:
@@ -141,7 +157,7 @@ def run_dirs(results: str | Path) -> list[Path]:
     (:func:`unfinished_runs` lists those)."""
     out = []
     for p in sorted(Path(results).glob("*/seed*/metrics.csv")):
-        done, wanted = _progress(p.parent)
+        done, wanted = run_progress(p.parent)
         if wanted and done >= wanted:
             out.append(p.parent)
     return out
@@ -151,7 +167,7 @@ def unfinished_runs(results: str | Path) -> list[tuple[Path, int, int]]:
     """(run folder, iterations done, iterations asked for) of every run that has not finished."""
     out = []
     for cfg_path in sorted(Path(results).glob("*/seed*/config.yaml")):
-        done, wanted = _progress(cfg_path.parent)
+        done, wanted = run_progress(cfg_path.parent)
         if done < wanted:
             out.append((cfg_path.parent, done, wanted))
     return out
