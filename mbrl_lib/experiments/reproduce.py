@@ -224,7 +224,9 @@ def _pace(spec: RunSpec, state: str) -> str:
             return (f"  # {left} of {cfg.num_iters} iterations left: about {hours:.1f} h at the pace of its "
                     f"last ({where(spec.out)})")
         if state == "missing":
-            for other in sorted((Path(spec.root) / spec.label).glob("seed*")):
+            from mbrl_lib.experiments.report import seed_runs
+
+            for other in seed_runs(spec.root, spec.label):
                 if other != spec.out and status(other, cfg.num_iters) == "done":
                     hours = float(read_metrics(other / "metrics.csv")[-1]["wall_seconds"]) / 3600
                     return f"  # {other.name} took {hours:.1f} h ({where(other)})"
