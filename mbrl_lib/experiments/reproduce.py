@@ -200,6 +200,7 @@ def _pace(spec: RunSpec, state: str) -> str:
     import json
 
     from mbrl_lib.experiments.budget import estimate_iteration_seconds
+    from mbrl_lib.experiments.report import made_on_previous_task, seed_runs
     from mbrl_lib.experiments.run_folder import read_metrics
 
     def where(run: Path) -> str:
@@ -211,8 +212,6 @@ def _pace(spec: RunSpec, state: str) -> str:
     try:
         cfg = load_spec_config(spec)
         if state == "done":
-            from mbrl_lib.experiments.report import made_on_previous_task
-
             if made_on_previous_task(spec.out):
                 return (f"  # made on a previous definition of {cfg.env_id} (mbrl_lib.envs.TASK_REVISIONS): "
                         f"to remake it, remove its folder (git rm -r {spec.out}) and run again")
@@ -224,8 +223,6 @@ def _pace(spec: RunSpec, state: str) -> str:
             return (f"  # {left} of {cfg.num_iters} iterations left: about {hours:.1f} h at the pace of its "
                     f"last ({where(spec.out)})")
         if state == "missing":
-            from mbrl_lib.experiments.report import seed_runs
-
             for other in seed_runs(spec.root, spec.label):
                 if other != spec.out and status(other, cfg.num_iters) == "done":
                     hours = float(read_metrics(other / "metrics.csv")[-1]["wall_seconds"]) / 3600
