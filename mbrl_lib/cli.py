@@ -34,7 +34,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
     run.add_argument("--no-progress", action="store_true", help="print one line per iteration instead of bars")
     run.add_argument("--hours", type=_hours, default=None, metavar="H",
-                     help="time budget: stop at the last iteration boundary that fits, resumable")
+                     help="time budget: stop at the last iteration boundary that fits (MPC: or after an "
+                          "iteration's data collection), resumable")
     run.add_argument("--discard-checkpoint-when-done", action="store_true",
                      help="remove the checkpoints once the last iteration is done (logs stay)")
 
@@ -61,7 +62,8 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("--set", dest="overrides", action="extend", nargs="+", default=[], metavar="KEY=VALUE",
                      help="extra overrides for every run (e.g. num_threads=1)")
     rep.add_argument("--hours", type=_hours, default=None, metavar="H",
-                     help="time budget for the whole queue: each run stops at an iteration boundary")
+                     help="time budget for the whole queue: each run stops at an iteration boundary "
+                          "(MPC: or after an iteration's data collection)")
     rep.add_argument("--dry-run", action="store_true", help="print the commands and their state only")
     rep.add_argument("--beyond", action="store_true",
                      help="the experiments past the assignments (iCEM, MPPI, PETS) instead")

@@ -347,6 +347,16 @@ def test_reproduce_exact_and_the_listing_says_what_is_left(tmp_path, capsys):
         f"# {n - 2} of {n} iterations left: about {(n - 2) * 600 / 3600:.1f} h at the pace of its last "
         "(Test CPU, 1 thread)")
     assert missing.startswith("[missing]") and missing.endswith("# seed1 took 2.0 h (Test CPU, 1 thread)")
+    # seed 2 stopped inside iteration 2, after its collection (400 of its 600 s)
+    seed2 = tmp_path / "obstacles_multi_iter" / "seed2"
+    (seed2 / "checkpoints" / "000002-collected").mkdir(parents=True)
+    (seed2 / "metrics.csv").write_text("iteration,eval_return,iter_seconds,wall_seconds,collect_seconds\n"
+                                       + "".join(f"{i},-30,600,{600 * (i + 1)},400\n" for i in range(2)))
+    assert mbrl(["reproduce", "--results", str(tmp_path), "--only", "obstacles_multi_iter", "--seeds", "2",
+                 "--dry-run"]) == 0
+    (partial,) = capsys.readouterr().out.splitlines()
+    assert partial.endswith(f"# {n - 2} of {n} iterations left (iteration 2's data is collected): about "
+                            f"{((n - 2) * 600 - 400) / 3600:.1f} h at the pace of its last (Test CPU, 1 thread)")
     # a finished run on an older definition of its task says how to remake it
     info["task_revision"] = 1
     (tmp_path / "obstacles_multi_iter" / "seed1" / "run_info.json").write_text(json.dumps(info))

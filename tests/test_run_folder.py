@@ -7,7 +7,7 @@ import yaml
 
 from mbrl_lib.experiments import budget as budget_module
 from mbrl_lib.experiments import load_config, reproduce, run_experiment
-from mbrl_lib.experiments.budget import estimate_iteration_seconds
+from mbrl_lib.experiments.budget import estimate_collection_seconds, estimate_iteration_seconds
 from mbrl_lib.experiments.run_folder import CheckpointError, RunFolder, read_metrics
 
 TINY = [
@@ -41,10 +41,12 @@ def read_metrics_after(rows, out):
 
 
 def stop_after(monkeypatch, n_rows):
-    """Make the budget refuse the iteration after ``n_rows`` finished ones (a 1 h budget)."""
-    real = budget_module.estimate_iteration_seconds
-    monkeypatch.setattr(budget_module, "estimate_iteration_seconds",
-                        lambda cfg, rows: 2 * 3600.0 if len(rows) >= n_rows else real(cfg, rows))
+    """Make the budget refuse the iteration after ``n_rows`` finished ones (a 1 h budget), its
+    data collection included."""
+    for name in ("estimate_iteration_seconds", "estimate_collection_seconds"):
+        real = getattr(budget_module, name)
+        monkeypatch.setattr(budget_module, name,
+                            lambda cfg, rows, real=real: 2 * 3600.0 if len(rows) >= n_rows else real(cfg, rows))
 
 
 def test_budget_stops_at_an_iteration_boundary_and_resume_gives_the_same_run(tmp_path, monkeypatch, capsys,
@@ -70,6 +72,48 @@ def test_budget_stops_at_an_iteration_boundary_and_resume_gives_the_same_run(tmp
             assert key in seg, key
 
 
+def test_budget_can_stop_between_collection_and_training_and_resume_gives_the_same_run(
+        tmp_path, monkeypatch, capsys, uninterrupted):
+    out = tmp_path / "run"
+    # after one finished iteration: the collection is estimated at nothing, the whole at 2 h,
+    # so with a 1 h budget the collection of iteration 1 runs and its training does not fit
+    real = budget_module.estimate_iteration_seconds
+    monkeypatch.setattr(budget_module, "estimate_iteration_seconds",
+                        lambda cfg, rows: 2 * 3600.0 if len(rows) >= 1 else real(cfg, rows))
+    monkeypatch.setattr(budget_module, "estimate_collection_seconds", lambda cfg, rows: 0.0)
+    rows = run_experiment(tiny(), out, hours=1.0)
+    assert len(rows) == 1
+    err = capsys.readouterr().err
+    assert "stopped inside iteration 1 of 3, after its data collection" in err
+    assert "the training and evaluation of iteration 1 is estimated at 138.0 min" in err
+    folder = RunFolder(out)
+    assert [p.name for p in folder.checkpoint_folders()] == ["000001-collected"]
+    ckpt = folder.load_checkpoint()
+    assert (ckpt.iteration, ckpt.collected) == (0, 1)
+    assert len(read_metrics(out / "metrics.csv")) == 1          # no row for the half iteration
+    # the buffer holds iteration 1's data: 200 random steps + 40 planned ones
+    assert ckpt.state["env_steps"] == 240 == uninterrupted[1]["env_steps"]
+    info = json.loads((out / "run_info.json").read_text())
+    assert info["segments"][0]["collected_iteration"] == 1 and info["segments"][0]["iterations_done"] == 1
+    monkeypatch.undo()
+    run_experiment(tiny(), out, resume=True)
+    got = read_metrics(out / "metrics.csv")
+    same_metrics(got, uninterrupted)
+    assert got[1]["train_return"] == pytest.approx(uninterrupted[1]["train_return"], rel=1e-6)
+    assert got[1]["iter_seconds"] >= got[1]["collect_seconds"] > 0
+    info = json.loads((out / "run_info.json").read_text())
+    assert [s["start_iteration"] for s in info["segments"]] == [0, 1]
+    assert info["segments"][1]["resumed_from_checkpoint"] == "000001-collected"
+    assert [s["stopped"] for s in info["segments"]] == ["budget", "finished"]
+
+
+def test_checkpoint_folders_are_ordered_by_the_point_of_the_run(tmp_path):
+    folder = RunFolder(tmp_path)
+    for name in ("000001", "000002-collected", "000002", ".tmp-000003", "000003-other", "12", "notes"):
+        (tmp_path / "checkpoints" / name).mkdir(parents=True)
+    assert [p.name for p in folder.checkpoint_folders()] == ["000002", "000002-collected", "000001"]
+
+
 def test_estimate_after_a_random_data_iteration_counts_the_planned_collection():
     cfg = tiny()
     rows = [{"iteration": 0, "iter_seconds": 10.0, "eval_seconds": 8.0, "eval_ep_len": 20.0}]
@@ -77,6 +121,12 @@ def test_estimate_after_a_random_data_iteration_counts_the_planned_collection():
     assert estimate_iteration_seconds(cfg, rows) == pytest.approx(18.0)
     assert estimate_iteration_seconds(cfg, rows + [{"iteration": 1, "iter_seconds": 21.0}]) == 21.0
     assert estimate_iteration_seconds(cfg, []) == 0.0
+    # the collection half: the 8 s of planned steps plus the random collection's own 0.5 s
+    rows[0]["collect_seconds"] = 0.5
+    assert estimate_collection_seconds(cfg, rows) == pytest.approx(8.5)
+    later = rows + [{"iteration": 1, "iter_seconds": 21.0, "collect_seconds": 9.0}]
+    assert estimate_collection_seconds(cfg, later) == 9.0
+    assert estimate_collection_seconds(cfg, [{"iteration": 1, "iter_seconds": 21.0}]) == 21.0  # unknown: all
 
 
 def test_run_info_is_written_at_the_start(tmp_path, monkeypatch):

@@ -1,7 +1,9 @@
 """A wall-clock budget for one invocation of a run: stop at the last iteration boundary that fits.
 
 The loops ask :meth:`Budget.allows` before they start an iteration; the estimate comes from
-the iterations already finished (see :func:`estimate_iteration_seconds`).
+the iterations already finished (see :func:`estimate_iteration_seconds`). An MPC iteration
+is asked about in two parts, its data collection and the rest (training, evaluation), so that
+a run can also stop between them (see :mod:`mbrl_lib.experiments.skeleton`).
 """
 
 from __future__ import annotations
@@ -22,23 +24,31 @@ class Budget:
     hours: float | None = None
     started: float = field(default_factory=time.monotonic)
     stopped_before: int | None = None
-    """The iteration it refused to start (None while it has refused none)."""
+    """The iteration it refused to start or to finish (None while it has refused none)."""
+    stopped_after_collection: int | None = None
+    """Set by the loop when it stopped inside that iteration, after its data collection."""
     reason: str = ""
 
     def left_seconds(self) -> float:
         return float("inf") if self.hours is None else self.hours * 3600 - (time.monotonic() - self.started)
 
-    def allows(self, cfg: ExperimentConfig, iteration: int, rows: list[dict]) -> bool:
-        """Whether iteration ``iteration`` is expected to end within the budget."""
+    def allows(self, cfg: ExperimentConfig, iteration: int, rows: list[dict], part: str = "whole") -> bool:
+        """Whether iteration ``iteration`` (``part``: ``whole``, or its ``collect`` or ``rest``
+        half) is expected to end within the budget."""
         if self.hours is None:
             return True
-        need = estimate_iteration_seconds(cfg, rows) * SAFETY
+        whole = estimate_iteration_seconds(cfg, rows)
+        collect = estimate_collection_seconds(cfg, rows)
+        estimate = {"whole": whole, "collect": collect, "rest": max(whole - collect, 0.0)}[part]
+        need = estimate * SAFETY
         left = self.left_seconds()
         if need <= left:
             return True
         self.stopped_before = iteration
+        what = {"whole": f"iteration {iteration}", "collect": f"the data collection of iteration {iteration}",
+                "rest": f"the training and evaluation of iteration {iteration}"}[part]
         self.reason = (f"the time budget of {self.hours:g} h leaves {max(left, 0) / 60:.1f} min, and "
-                       f"iteration {iteration} is estimated at {need / 60:.1f} min")
+                       f"{what} is estimated at {need / 60:.1f} min")
         return False
 
 
@@ -63,4 +73,22 @@ def estimate_iteration_seconds(cfg: ExperimentConfig, rows: list[dict]) -> float
     return seconds
 
 
-__all__ = ["Budget", "estimate_iteration_seconds", "SAFETY"]
+def estimate_collection_seconds(cfg: ExperimentConfig, rows: list[dict]) -> float:
+    """Seconds the data collection of the next iteration should take (0 if none is known).
+
+    From the last finished iteration's ``collect_seconds``; after iteration 0 (random data) from
+    its evaluation, as in :func:`estimate_iteration_seconds`. Capped at the whole iteration's
+    estimate.
+    """
+    if not rows:
+        return 0.0
+    whole = estimate_iteration_seconds(cfg, rows)
+    last = rows[-1]
+    if cfg.algorithm == "mpc" and int(last["iteration"]) == 0 and cfg.batch_size > 0:
+        seconds = whole - float(last.get("iter_seconds", 0.0)) + float(last.get("collect_seconds", 0.0))
+    else:
+        seconds = float(last.get("collect_seconds", float("nan")))
+    return min(seconds, whole) if seconds == seconds else whole
+
+
+__all__ = ["Budget", "estimate_collection_seconds", "estimate_iteration_seconds", "SAFETY"]

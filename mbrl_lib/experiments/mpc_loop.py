@@ -8,7 +8,8 @@
 
 The first iteration therefore evaluates a model of random data alone (the first assignment's
 first experiment); later iterations show what on-policy data adds. Resume, time budget,
-checkpoints and logs are the shared skeleton's (:mod:`mbrl_lib.experiments.skeleton`).
+checkpoints and logs are the shared skeleton's (:mod:`mbrl_lib.experiments.skeleton`); a time
+budget can also stop a run between the collection of an iteration and its training.
 """
 
 from __future__ import annotations
@@ -139,7 +140,10 @@ def build_mpc_policy(cfg: ExperimentConfig, model: DynamicsModel, task, seed: in
 
 
 class MPCWithAggregation(Algorithm):
-    """The module docstring's loop, one :meth:`iteration` at a time."""
+    """The module docstring's loop, one :meth:`iteration` at a time: :meth:`collect` (step 1),
+    then :meth:`finish` (fit and evaluate), between which a time budget may stop the run."""
+
+    splits_iterations = True
 
     def __init__(self, cfg: ExperimentConfig, device: torch.device) -> None:
         self.cfg = cfg
@@ -153,11 +157,14 @@ class MPCWithAggregation(Algorithm):
         self.env_steps, self.losses = 0, []
 
     def iteration(self, it: int, clock: Stopwatch) -> dict[str, Any]:
+        return self.finish(it, self.collect(it), clock)
+
+    def collect(self, it: int) -> dict[str, Any]:
         cfg, model, task = self.cfg, self.model, self.task
         phase = Stopwatch()
         # -- 1. data: random steps first, then steps of the current MPC policy (aggregation)
         env = make_env(cfg, cfg.num_envs)
-        train_return = float("nan")
+        train_return, nonfinite = float("nan"), 0
         try:
             if it == 0:
                 policy = RandomPolicy(env.single_action_space, seed=stream_seed(cfg.seed, it, "collect"))
@@ -174,9 +181,14 @@ class MPCWithAggregation(Algorithm):
                 self.buffer.add_trajectory(res.transitions)
                 self.env_steps += res.num_steps
                 train_return = float(res.episode_returns.mean())
+            if isinstance(policy, MPCPolicy):
+                nonfinite = int(policy.planner.total_nonfinite)
         finally:
             env.close()
-        collect_seconds = phase.total
+        return {"train_return": train_return, "nonfinite": nonfinite, "seconds": phase.total}
+
+    def finish(self, it: int, collected: dict[str, Any], clock: Stopwatch) -> dict[str, Any]:
+        cfg, model, task = self.cfg, self.model, self.task
         # -- 2. fit the normalizer on the whole buffer, then train (warm start from last iteration)
         dyn_loss = fit_dynamics(cfg, model, self.buffer, it, self.losses)
         # -- 3. evaluate MPC with the new model on fresh episodes
@@ -184,14 +196,14 @@ class MPCWithAggregation(Algorithm):
                                        self.inference_dtype)
         ev = evaluate(cfg, eval_policy, it, cfg.progress)
         # candidates whose imagined return was NaN or infinite (they never won; see Planner)
-        nonfinite = sum(p.planner.total_nonfinite for p in (policy, eval_policy) if isinstance(p, MPCPolicy))
+        nonfinite = int(collected["nonfinite"]) + eval_policy.planner.total_nonfinite
         if nonfinite:
             warnings.warn(f"{cfg.name}, iteration {it}: {nonfinite} candidate returns were NaN or "
                           "infinite and were ranked last; the model may be diverging", stacklevel=2)
         return metrics_row(
             dynamics_loss=dyn_loss, eval_return=ev.mean, eval_return_std=ev.std, eval_return_min=ev.min,
-            eval_return_max=ev.max, eval_ep_len=ev.mean_len, train_return=train_return,
-            buffer_size=len(self.buffer), collect_seconds=collect_seconds, eval_seconds=ev.seconds,
+            eval_return_max=ev.max, eval_ep_len=ev.mean_len, train_return=collected["train_return"],
+            buffer_size=len(self.buffer), collect_seconds=collected["seconds"], eval_seconds=ev.seconds,
             planning_nonfinite_returns=nonfinite,
         )
 

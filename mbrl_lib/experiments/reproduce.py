@@ -14,7 +14,8 @@ that go past the assignments (iCEM, MPPI, PETS-style planning on the cheetah; th
 
 ``--engine ray`` sends the queue to a Ray cluster, one task per run (see
 :mod:`mbrl_lib.experiments.sweep`). ``--hours H`` is a budget for the whole queue: each run gets what is left of it and stops at
-the last iteration boundary that fits, keeping one verified checkpoint in its folder. Commit
+the last iteration boundary that fits (an MPC run possibly after an iteration's data collection),
+keeping one verified checkpoint in its folder. Commit
 that folder and the next ``mbrl reproduce``, from any clone on any machine, continues it. A
 run that finishes drops its checkpoints, so that results/ keeps only logs of finished runs.
 """
@@ -199,9 +200,9 @@ def _pace(spec: RunSpec, state: str) -> str:
     """
     import json
 
-    from mbrl_lib.experiments.budget import estimate_iteration_seconds
+    from mbrl_lib.experiments.budget import estimate_collection_seconds, estimate_iteration_seconds
     from mbrl_lib.experiments.report import made_on_previous_task, seed_runs
-    from mbrl_lib.experiments.run_folder import read_metrics
+    from mbrl_lib.experiments.run_folder import COLLECTED_SUFFIX, RunFolder, read_metrics
 
     def where(run: Path) -> str:
         info = json.loads((run / "run_info.json").read_text()) if (run / "run_info.json").exists() else {}
@@ -219,9 +220,14 @@ def _pace(spec: RunSpec, state: str) -> str:
         if state == "partial":
             rows = read_metrics(spec.out / "metrics.csv")
             left = cfg.num_iters - len(rows)
-            hours = left * estimate_iteration_seconds(cfg, rows) / 3600
-            return (f"  # {left} of {cfg.num_iters} iterations left: about {hours:.1f} h at the pace of its "
-                    f"last ({where(spec.out)})")
+            seconds = left * estimate_iteration_seconds(cfg, rows)
+            newest = RunFolder(spec.out).checkpoint_folders()[:1]
+            collected = ""
+            if newest and newest[0].name.endswith(COLLECTED_SUFFIX):   # stopped inside an iteration
+                seconds -= estimate_collection_seconds(cfg, rows)
+                collected = f" (iteration {len(rows)}'s data is collected)"
+            return (f"  # {left} of {cfg.num_iters} iterations left{collected}: about {seconds / 3600:.1f} h "
+                    f"at the pace of its last ({where(spec.out)})")
         if state == "missing":
             for other in seed_runs(spec.root, spec.label):
                 if other != spec.out and status(other, cfg.num_iters) == "done":

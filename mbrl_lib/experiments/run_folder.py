@@ -11,6 +11,10 @@ Layout of ``<out>/``::
     tb/                  TensorBoard events (``tensorboard --logdir <out>/tb``)
     checkpoints/000007/  state after iteration 7: state.pt, buffer.npz and MANIFEST.json
                          (size and SHA-256 of each file); the one before is kept as a fallback
+    checkpoints/000008-collected/
+                         written only when a time budget stops an MPC run between the data
+                         collection of iteration 8 and its training: the state after iteration
+                         7 with iteration 8's data in the buffer (resume trains and evaluates)
     plots/               PNG learning curves, redrawn after every iteration (by the loop)
 
 A checkpoint is written into a hidden temporary folder, every file fsynced, then published by
@@ -18,6 +22,8 @@ one atomic rename to its numbered name. A folder with a numbered name is therefo
 and its manifest tells whether its bytes are still the ones written: resume loads the newest
 checkpoint whose files match their checksums, says which file is damaged when one does not,
 and falls back to the one before. An interrupted run loses at most the iteration in progress.
+Checkpoints are ordered by the point of the run they hold: ``000008-collected`` comes after
+``000007`` and before ``000008``.
 """
 
 from __future__ import annotations
@@ -68,13 +74,41 @@ class CheckpointError(RuntimeError):
     """No checkpoint of a run folder could be loaded (each damaged file is named)."""
 
 
+COLLECTED_SUFFIX = "-collected"
+"""Name suffix of a checkpoint taken inside an iteration, after its data collection."""
+
+
+def checkpoint_name(iteration: int, collected: bool = False) -> str:
+    """``000007`` (after iteration 7), ``000008-collected`` (iteration 8's data collected)."""
+    return f"{iteration:06d}{COLLECTED_SUFFIX if collected else ''}"
+
+
+def _checkpoint_order(name: str) -> tuple[int, int] | None:
+    """Sort key of a published checkpoint folder name (later point of the run = larger); None
+    for anything else (temporary folders, stray files)."""
+    number, _, rest = name.partition("-")
+    if len(number) != 6 or not number.isdigit() or (rest and "-" + rest != COLLECTED_SUFFIX):
+        return None
+    return int(number), 0 if rest else 1
+
+
 @dataclass(frozen=True)
 class Checkpoint:
-    """A verified checkpoint: its folder, the iteration it ends and the loaded ``state.pt``."""
+    """A verified checkpoint: its folder, the last complete iteration and the loaded ``state.pt``.
+
+    A checkpoint taken after the data collection of iteration k (``collected == k``) has
+    ``iteration == k - 1``: iteration k is the next to finish, and its data is in the buffer.
+    """
 
     path: Path
     iteration: int
     state: dict[str, Any]
+
+    @property
+    def collected(self) -> int | None:
+        """The iteration whose data collection this checkpoint holds, or None."""
+        pending = self.state.get("collected")
+        return None if pending is None else int(pending["iteration"])
 
     def file(self, name: str) -> Path:
         """A file stored beside ``state.pt`` (``buffer.npz`` for the replay buffer)."""
@@ -162,15 +196,19 @@ class RunFolder:
                 self.log_scalars(row)
 
     # ------------------------------------------------------------- checkpoints
-    def save_checkpoint(self, iteration: int, state: dict[str, Any], buffers: dict[str, Any]) -> Path:
+    def save_checkpoint(self, iteration: int, state: dict[str, Any], buffers: dict[str, Any],
+                        collected: bool = False) -> Path:
         """Write ``state`` and the replay buffers as checkpoint ``iteration`` and publish it.
 
         Files go to a hidden temporary folder and are fsynced with their checksums; one rename
         publishes the folder; only then are checkpoints older than the previous one deleted.
+        ``collected``: the checkpoint holds iteration ``iteration``'s data collection only (its
+        ``state["iteration"]`` is ``iteration - 1``); it is named ``<iteration>-collected``.
         """
         self.checkpoints_dir.mkdir(parents=True, exist_ok=True)
-        final = self.checkpoints_dir / f"{iteration:06d}"
-        tmp = self.checkpoints_dir / f".tmp-{iteration:06d}"
+        name = checkpoint_name(iteration, collected)
+        final = self.checkpoints_dir / name
+        tmp = self.checkpoints_dir / f".tmp-{name}"
         for stale in (tmp, final):        # leftovers of a write that a kill interrupted
             if stale.exists():
                 shutil.rmtree(stale)
@@ -181,7 +219,8 @@ class RunFolder:
         files = sorted(p.name for p in tmp.iterdir())
         for name in files:
             _fsync_file(tmp / name)
-        manifest = {"iteration": iteration,
+        manifest = {"iteration": int(state["iteration"]),
+                    **({"collected": iteration} if collected else {}),
                     "files": {name: {"bytes": (tmp / name).stat().st_size, "sha256": _sha256(tmp / name)}
                               for name in files}}
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
@@ -198,11 +237,11 @@ class RunFolder:
         return final
 
     def checkpoint_folders(self) -> list[Path]:
-        """Published checkpoint folders, newest first."""
+        """Published checkpoint folders, the latest point of the run first."""
         if not self.checkpoints_dir.exists():
             return []
-        found = [p for p in self.checkpoints_dir.iterdir() if p.is_dir() and p.name.isdigit()]
-        return sorted(found, key=lambda p: int(p.name), reverse=True)
+        found = [p for p in self.checkpoints_dir.iterdir() if p.is_dir() and _checkpoint_order(p.name)]
+        return sorted(found, key=lambda p: _checkpoint_order(p.name), reverse=True)
 
     def has_checkpoint(self) -> bool:
         return bool(self.checkpoint_folders()) or (self.legacy_checkpoint_dir / "state.pt").exists()
@@ -224,7 +263,7 @@ class RunFolder:
                 else:
                     if problems:
                         print(f"resuming from the previous checkpoint {folder}", file=sys.stderr)
-                    return Checkpoint(folder, int(folder.name), state)
+                    return Checkpoint(folder, int(state["iteration"]), state)
             print(f"damaged checkpoint: {problem}", file=sys.stderr)
             problems.append(problem)
         legacy = self.legacy_checkpoint_dir / "state.pt"

@@ -5,7 +5,8 @@ Example (the smallest shipped experiment, a few minutes on 2 CPU cores):
     >>> rows = run_experiment(load_config("halfcheetah_0_iter"), "runs/cheetah0")  # doctest: +SKIP
 
 A run can be given a time budget (``hours``): it then stops at the last iteration boundary
-that fits, with a complete checkpoint, and ``mbrl run --resume <folder>`` continues it, on this
+that fits (an MPC run also between an iteration's data collection and its training), with a
+complete checkpoint, and ``mbrl run --resume <folder>`` continues it, on this
 machine or on another one from a committed copy of the folder.
 """
 
@@ -128,6 +129,8 @@ def run_experiment(
         command or " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]), code, str(device),
         config_digest(folder.config_path), 0 if checkpoint is None else checkpoint.iteration + 1, hours,
         task_revision=task_revision(cfg.env_id))
+    if checkpoint is not None:
+        folder.update_info(segment={"resumed_from_checkpoint": checkpoint.path.name})
     budget = Budget(hours)
     started = time.perf_counter()
     stopped, rows = "error", []
@@ -153,7 +156,11 @@ def run_experiment(
                            time.perf_counter() - started)
     if stopped == "budget":
         folder.keep_only_latest_checkpoint()
-        print(f"{out}: stopped after iteration {len(rows) - 1} of {cfg.num_iters}: {budget.reason}. "
+        where = f"after iteration {len(rows) - 1} of {cfg.num_iters}"
+        if budget.stopped_after_collection is not None:
+            where = (f"inside iteration {budget.stopped_after_collection} of {cfg.num_iters}, after its data "
+                     "collection (the resume trains and evaluates)")
+        print(f"{out}: stopped {where}: {budget.reason}. "
               f"Continue with: mbrl run --resume {out} [--hours H]", file=sys.stderr)
     elif discard_checkpoint_when_done:
         folder.discard_checkpoints()

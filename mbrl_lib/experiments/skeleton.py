@@ -6,6 +6,14 @@
         row = algorithm.iteration(it)          # collect, fit, update, evaluate: the algorithm's
         checkpoint (the resume point), then metrics.csv, model_loss.csv, TensorBoard, plots
 
+An algorithm whose iteration is data collection followed by work that does not touch the
+environment (MPC: collect with the planner, then train and evaluate) can split it
+(:attr:`Algorithm.splits_iterations`): the budget is then asked before each half, and when the
+collection fits but the rest does not, the run stops between the two with a checkpoint of the
+collected data (``<k>-collected``), from which a resume trains and evaluates. An MPC iteration
+of the cheetah with CEM-4 takes about two hours on one core, half of it collecting; without the
+split a session shorter than that could never finish one.
+
 An algorithm (:class:`Algorithm`) owns its models, buffers and the per-step model losses; the
 skeleton owns the metrics rows, the clock and everything written to the run folder. A
 :class:`~mbrl_lib.errors.NumericalError` inside an iteration stops the run with the iteration
@@ -35,9 +43,25 @@ class Algorithm(ABC):
     losses: list[tuple[int, int, float]]
     """Dynamics training loss per gradient step: (iteration, global step, loss)."""
 
+    splits_iterations: bool = False
+    """Whether :meth:`collect` and :meth:`finish` make up :meth:`iteration` (see the module
+    docstring); the algorithm's :meth:`state` and :meth:`buffers` between the two must be all
+    that :meth:`finish` needs, together with what :meth:`collect` returned."""
+
     @abstractmethod
     def iteration(self, it: int, clock: Stopwatch) -> dict[str, Any]:
         """Run iteration ``it``; return its metrics row (``iteration``, ``eval_return``, ...)."""
+
+    def collect(self, it: int) -> dict[str, Any]:
+        """The first half of iteration ``it`` (when :attr:`splits_iterations`): gather its data
+        into the buffers; returns what :meth:`finish` needs of it (plain numbers, they go into
+        a checkpoint), including ``seconds``, the time the half took."""
+        raise NotImplementedError
+
+    def finish(self, it: int, collected: dict[str, Any], clock: Stopwatch) -> dict[str, Any]:
+        """The second half of iteration ``it``: everything after :meth:`collect`; returns the
+        metrics row as :meth:`iteration` does."""
+        raise NotImplementedError
 
     @abstractmethod
     def state(self) -> dict[str, Any]:
@@ -66,11 +90,16 @@ def run_iterations(cfg: ExperimentConfig, folder: RunFolder, algorithm: Algorith
     """Run (or resume from ``checkpoint``) the iterations of ``cfg``; returns the metrics rows."""
     rows: list[dict] = []
     start, wall = 0, 0.0
+    pending: dict[str, Any] | None = None     # a collection done in an earlier invocation
     if checkpoint is not None:
         state = checkpoint.state
         algorithm.restore(checkpoint)
         rows, algorithm.losses = state["rows"], state["losses"]
         start, algorithm.env_steps, wall = state["iteration"] + 1, state["env_steps"], state["wall_seconds"]
+        pending = state.get("collected")
+        if pending is not None and int(pending["iteration"]) != start:
+            raise ValueError(f"{checkpoint.path}: holds the collection of iteration {pending['iteration']} "
+                             f"but ends iteration {start - 1}; the checkpoint is inconsistent")
         if start >= cfg.num_iters:
             print(f"{folder.root}: all {cfg.num_iters} iterations are done already")
             return rows
@@ -80,16 +109,39 @@ def run_iterations(cfg: ExperimentConfig, folder: RunFolder, algorithm: Algorith
     outer = tqdm(range(start, cfg.num_iters), desc=cfg.name, unit="iter", disable=not cfg.progress,
                  initial=start, total=cfg.num_iters)
     for it in outer:
-        if not budget.allows(cfg, it, rows):
-            break
         iter_clock = Stopwatch()
+        earlier = 0.0                          # seconds of this iteration spent in an earlier invocation
         try:
-            row = algorithm.iteration(it, clock)
+            if pending is not None and int(pending["iteration"]) == it:
+                collected, pending = pending["info"], None
+                earlier = float(collected["seconds"])
+                if not budget.allows(cfg, it, rows, part="rest"):
+                    break
+                row = algorithm.finish(it, collected, clock)
+            elif algorithm.splits_iterations:
+                if not budget.allows(cfg, it, rows, part="collect"):
+                    break
+                collected = algorithm.collect(it)
+                if not budget.allows(cfg, it, rows, part="rest"):
+                    # stop between the halves: the collected data is the resume point
+                    folder.save_checkpoint(
+                        it, {"iteration": it - 1, "env_steps": algorithm.env_steps,
+                             "wall_seconds": clock.total, "rows": rows, "losses": algorithm.losses,
+                             "collected": {"iteration": it, "info": collected}, **algorithm.state()},
+                        algorithm.buffers(), collected=True)
+                    folder.update_info(segment={"collected_iteration": it})
+                    budget.stopped_after_collection = it
+                    break
+                row = algorithm.finish(it, collected, clock)
+            else:
+                if not budget.allows(cfg, it, rows):
+                    break
+                row = algorithm.iteration(it, clock)
         except NumericalError as err:
             raise NumericalError(
                 f"{cfg.name}, iteration {it}: {err}. The run stopped; its folder keeps the checkpoint "
                 f"of the last complete iteration. {algorithm.advice(cfg)}") from err
-        row.update(iteration=it, env_steps=algorithm.env_steps, iter_seconds=iter_clock.total,
+        row.update(iteration=it, env_steps=algorithm.env_steps, iter_seconds=earlier + iter_clock.total,
                    wall_seconds=clock.total)
         rows.append(row)
         # checkpoint first (the resume point), then the human-readable logs
