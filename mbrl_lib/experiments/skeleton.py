@@ -10,9 +10,10 @@ An algorithm whose iteration is data collection followed by work that does not t
 environment (MPC: collect with the planner, then train and evaluate) can split it
 (:attr:`Algorithm.splits_iterations`): the budget is then asked before each half, and when the
 collection fits but the rest does not, the run stops between the two with a checkpoint of the
-collected data (``<k>-collected``), from which a resume trains and evaluates. An MPC iteration
-of the cheetah with CEM-4 takes about two hours on one core, half of it collecting; without the
-split a session shorter than that could never finish one.
+collected data (``<k>-collected``), from which a resume trains and evaluates. The 5,000
+evaluation steps of a CEM-4 cheetah iteration took 55 min on one AVX2 core, and its collection
+plans as many steps again: without the split, a working session shorter than the two together
+could never finish one.
 
 An algorithm (:class:`Algorithm`) owns its models, buffers and the per-step model losses; the
 skeleton owns the metrics rows, the clock and everything written to the run folder. A
