@@ -16,3 +16,17 @@ document.addEventListener("DOMContentLoaded", () => {
     }
   }
 });
+
+// Config names in table cells (num_agent_train_steps_per_iter) may break after an underscore,
+// the way a reader would split them, instead of widening their column off a phone's screen
+// (the stylesheet keeps them from breaking anywhere else). <wbr> adds no character to a copy.
+document.addEventListener("DOMContentLoaded", () => {
+  for (const span of document.querySelectorAll("article td code.literal span.pre, article th code.literal span.pre")) {
+    const parts = span.textContent.split("_");
+    if (parts.length < 2) continue;
+    span.textContent = parts[0];
+    for (const part of parts.slice(1)) {
+      span.append("_", document.createElement("wbr"), part);
+    }
+  }
+});
