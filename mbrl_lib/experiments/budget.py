@@ -26,7 +26,7 @@ class Budget:
     stopped_before: int | None = None
     """The iteration it refused to start or to finish (None while it has refused none)."""
     stopped_after_collection: int | None = None
-    """Set by the loop when it stopped inside that iteration, after its data collection."""
+    """The iteration whose training and evaluation it refused, its data being collected."""
     reason: str = ""
 
     def left_seconds(self) -> float:
@@ -45,6 +45,8 @@ class Budget:
         if need <= left:
             return True
         self.stopped_before = iteration
+        if part == "rest":
+            self.stopped_after_collection = iteration
         what = {"whole": f"iteration {iteration}", "collect": f"the data collection of iteration {iteration}",
                 "rest": f"the training and evaluation of iteration {iteration}"}[part]
         self.reason = (f"the time budget of {self.hours:g} h leaves {max(left, 0) / 60:.1f} min, and "

@@ -113,31 +113,30 @@ def run_iterations(cfg: ExperimentConfig, folder: RunFolder, algorithm: Algorith
         iter_clock = Stopwatch()
         earlier = 0.0                          # seconds of this iteration spent in an earlier invocation
         try:
-            if pending is not None and int(pending["iteration"]) == it:
+            collected: dict[str, Any] | None = None    # the first half of a split iteration
+            resumed = pending is not None and int(pending["iteration"]) == it
+            if resumed:
                 collected, pending = pending["info"], None
                 earlier = float(collected["seconds"])
-                if not budget.allows(cfg, it, rows, part="rest"):
-                    break
-                row = algorithm.finish(it, collected, clock)
             elif algorithm.splits_iterations:
                 if not budget.allows(cfg, it, rows, part="collect"):
                     break
                 collected = algorithm.collect(it)
-                if not budget.allows(cfg, it, rows, part="rest"):
-                    # stop between the halves: the collected data is the resume point
+            elif not budget.allows(cfg, it, rows):
+                break
+            if collected is None:
+                row = algorithm.iteration(it, clock)
+            elif budget.allows(cfg, it, rows, part="rest"):
+                row = algorithm.finish(it, collected, clock)
+            else:
+                if not resumed:     # stop between the halves: the collected data is the resume point
                     folder.save_checkpoint(
                         it, {"iteration": it - 1, "env_steps": algorithm.env_steps,
                              "wall_seconds": clock.total, "rows": rows, "losses": algorithm.losses,
                              "collected": {"iteration": it, "info": collected}, **algorithm.state()},
                         algorithm.buffers(), collected=True)
                     folder.update_info(segment={"collected_iteration": it})
-                    budget.stopped_after_collection = it
-                    break
-                row = algorithm.finish(it, collected, clock)
-            else:
-                if not budget.allows(cfg, it, rows):
-                    break
-                row = algorithm.iteration(it, clock)
+                break
         except NumericalError as err:
             raise NumericalError(
                 f"{cfg.name}, iteration {it}: {err}. The run stopped; its folder keeps the checkpoint "
