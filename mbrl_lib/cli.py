@@ -190,7 +190,7 @@ def _report(args) -> int:
         raise FileNotFoundError(f"{args.results}: no such results folder")
     text = write_report(args.results, details=args.details)
     if args.output:
-        Path(args.output).write_text(text)
+        Path(args.output).write_text(text, encoding="utf-8")
         print(f"wrote {args.output}")
     else:
         print(text)

@@ -147,7 +147,7 @@ def test_verdict_of_an_expected_range_and_spread_over_seeds():
     assert summary([300.0]).verdict == "meets"
     assert summary([200.0, 240.0]).verdict == "misses"
     assert summary([403.2]).verdict == "above the range"
-    assert _mean_spread([1.0, 3.0]) == "2.0 +- 1.4"  # sample standard deviation over seeds
+    assert _mean_spread([1.0, 3.0]) == "2.0 ± 1.4"  # sample standard deviation over seeds
     s = ExperimentSummary("obstacles_multi_iter", [1, 2], [-21.0, -22.0], [-20.0, -21.0], 16170, [1.0, 1.0], [],
                           EXPECTED["obstacles_multi_iter"], env_steps_per_seed=(16314, 16170))
     assert s.verdict == "meets" and s.env_steps_text == "16170-16314"

@@ -30,3 +30,56 @@ document.addEventListener("DOMContentLoaded", () => {
     }
   }
 });
+
+// Tables wider than the text column. On a phone (below the stylesheet's 576 px breakpoint) such
+// a table reads as cards: one card per row, each cell under its column's name (class
+// "mbrl-cards" and a data-label per cell; mbrl-book.css draws them), if it has a single header
+// row and no merged cells, so that every cell has one column name. Wider windows, and tables
+// that cannot be cards, get a smaller, tighter type (class "mbrl-dense"); one that still does not
+// fit scrolls sideways inside its own box. Checked again when the window is resized (a phone
+// turned sideways) and when a dropdown opens (a table in a closed one has no width yet).
+(() => {
+  const narrow = window.matchMedia("(max-width: 575.98px)");
+
+  function columnNames(table) {
+    const head = table.tHead;
+    if (!head || head.rows.length !== 1) return null;
+    if (table.querySelector("[colspan]:not([colspan='1']), [rowspan]:not([rowspan='1'])")) return null;
+    return [...head.rows[0].cells].map((cell) => cell.textContent.trim());
+  }
+
+  function label(table, names) {
+    for (const body of table.tBodies) {
+      for (const row of body.rows) {
+        [...row.cells].forEach((cell, i) => {
+          if (names[i]) cell.dataset.label = names[i];
+        });
+      }
+    }
+  }
+
+  const overflows = (box) => box.clientWidth > 0 && box.scrollWidth > box.clientWidth + 2;
+
+  function update() {
+    for (const box of document.querySelectorAll("article .pst-scrollable-table-container")) {
+      const table = box.querySelector(":scope > table");
+      if (!table) continue;
+      table.classList.remove("mbrl-cards", "mbrl-dense");
+      if (!overflows(box)) continue;
+      const names = narrow.matches ? columnNames(table) : null;
+      if (names) {
+        label(table, names);
+        table.classList.add("mbrl-cards");
+      } else {
+        table.classList.add("mbrl-dense");
+      }
+    }
+  }
+
+  let pending = 0;
+  const later = () => { cancelAnimationFrame(pending); pending = requestAnimationFrame(update); };
+  document.addEventListener("DOMContentLoaded", update);
+  window.addEventListener("load", update);  // after fonts and MathJax have set the widths
+  window.addEventListener("resize", later);
+  document.addEventListener("toggle", later, true);  // <details> dropdowns; toggle does not bubble
+})();

@@ -119,13 +119,13 @@ class ExperimentSummary:
 
 
 def _mean_spread(values: list[float]) -> str:
-    """``mean +- sd`` over the seeds (sample standard deviation, n - 1), or the one value."""
+    """``mean ± sd`` over the seeds (sample standard deviation, n - 1), or the one value."""
     values = [v for v in values if not math.isnan(v)]
     if not values:
         return "n/a"
     if len(values) == 1:
         return f"{values[0]:.1f}"
-    return f"{np.mean(values):.1f} +- {np.std(values, ddof=1):.1f}"
+    return f"{np.mean(values):.1f} ± {np.std(values, ddof=1):.1f}"
 
 
 def run_progress(run: str | Path) -> tuple[int, int]:
@@ -555,7 +555,7 @@ def write_report(results: str | Path = "results", details: bool = False) -> str:
     if not summaries and _experiment_one_row(results) is None:
         return f"No runs under {results}/ yet (expected {results}/<experiment>/seed<N>/metrics.csv)."
     lines = [
-        "| experiment | the assignment expects | final return (mean +- sd over seeds) | best iteration (mean over seeds) "
+        "| experiment | the assignment expects | final return (mean ± sd over seeds) | best iteration (mean over seeds) "
         "| seeds | env steps | wall time | verdict |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
