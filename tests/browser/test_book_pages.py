@@ -14,7 +14,9 @@ Chromium loads the page from a local server and the test checks that:
   ``.math`` element, no ``mjx-merror``), so no raw TeX is left;
 - the navigation sidebar lists every page and every part caption of the toc;
 - the page has a title heading and does not overflow the window sideways; tables and display
-  equations wider than the text column (they scroll sideways) are reported as warnings;
+  equations wider than the text column (they scroll sideways) are reported as warnings, and a
+  table that ``book/_static/mbrl-book.js`` left wider than the column (it draws such tables as
+  cards on a phone and in smaller type elsewhere) fails;
 - the rendered text shows no raw markdown table syntax (``| --- |`` rows, lines of ``|`` cells)
   and no ``NBVAL`` marker, outside code;
 - every image of a figure or an animation in the text has a visible caption;
@@ -269,6 +271,15 @@ return [
  });
 }"""
 
+# Tables that mbrl-book.js should have fitted to the column (cards on a phone, smaller type
+# elsewhere) but left as they were: the script did not run, or missed them. A failure, unlike the
+# warnings above: it tests the book's own code, not a page's text.
+UNFITTED_TABLES_JS = r"""() => [...document.querySelectorAll(".pst-scrollable-table-container")]
+  .filter(el => el.clientWidth > 0 && el.scrollWidth > el.clientWidth + 4)
+  .filter(el => { const t = el.querySelector(":scope > table");
+                  return t && !t.classList.contains("mbrl-cards") && !t.classList.contains("mbrl-dense"); })
+  .map(el => (el.querySelector("thead") || el).textContent.replace(/\s+/g, " ").trim().slice(0, 70))"""
+
 # Text a reader sees outside code: raw markdown table rows or nbval markers in it mean that
 # something was rendered as plain text that should not be.
 READER_TEXT_JS = r"""() => {
@@ -484,6 +495,7 @@ def test_page(docname: str, context, base_url: str, html_dir: Path, screenshot_d
         sidebar = page.evaluate(SIDEBAR_JS)
         layout = page.evaluate(LAYOUT_JS)
         too_wide = page.evaluate(TOO_WIDE_JS)
+        unfitted = page.evaluate(UNFITTED_TABLES_JS)
         reader_text = page.evaluate(READER_TEXT_JS)
         uncaptioned = page.evaluate(UNCAPTIONED_IMAGES_JS)
         searches = page.evaluate(VISIBLE_SEARCH_JS)
@@ -555,6 +567,8 @@ def test_page(docname: str, context, base_url: str, html_dir: Path, screenshot_d
             f"{sorted(set(launch_links))[:3]} (launch/repository buttons should be hidden)"
         )
     problems += toc_state
+
+    problems += [f"table wider than the column, not fitted by mbrl-book.js: {t}" for t in unfitted]
 
     for item in too_wide:
         warnings.warn(f"{docname}: {item}", TooWideWarning, stacklevel=1)
