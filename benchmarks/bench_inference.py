@@ -10,7 +10,9 @@ bench``). About a minute at the defaults. At the cheetah model size (3 members o
 * ``fused without X``: the same with one trick taken out (folded bias and padding, padding
   alone, reused buffers, row chunks, row blocks for the thread load);
 * the mainstream alternatives, so that a hand-written trick has to beat them on this CPU:
-  ``torch.compile`` of the reference (inductor's generated C++), oneDNN's fused linear + ReLU
+  ``torch.compile`` of the reference (inductor's generated C++), ``torch.compile`` in
+  ``max-autotune`` mode with inductor's freezing (pre-packed weights, its C++ GEMM template with
+  bias and ReLU fused, chosen per layer against MKL), oneDNN's fused linear + ReLU
   per member (``torch.ops.mkldnn._linear_pointwise``), and the int8 path (fbgemm);
 * the machine's own fp32 GEMM rate (4096x256 @ 256x256), the limit the fused path is held to.
 
@@ -111,6 +113,50 @@ def onednn_forward(model: DynamicsModel) -> Callable[[torch.Tensor, torch.Tensor
     return forward
 
 
+class _LinearMembers(torch.nn.Module):
+    """The reference as a module: per member a stack of ``nn.Linear`` + ReLU (weights as
+    parameters, so that inductor's freezing can fold and pre-pack them as constants)."""
+
+    def __init__(self, model: DynamicsModel):
+        super().__init__()
+        net, self.nz = model.ensemble, model.normalizer
+        self.members = torch.nn.ModuleList()
+        for m in range(net.ensemble_size):
+            layers: list[torch.nn.Module] = []
+            for i, lay in enumerate(net.layers):
+                lin = torch.nn.Linear(lay.weight.shape[1], lay.weight.shape[2])
+                with torch.no_grad():
+                    lin.weight.copy_(lay.weight[m].t())
+                    lin.bias.copy_(lay.bias[m, 0])
+                layers.append(lin)
+                if i < len(net.layers) - 1:
+                    layers.append(torch.nn.ReLU())
+            self.members.append(torch.nn.Sequential(*layers))
+
+    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([self.nz.normalize_obs(obs), self.nz.normalize_act(act)], -1)
+        out = torch.stack([member(x[m]) for m, member in enumerate(self.members)])
+        return obs + self.nz.unnormalize_delta(out[..., :OBS])
+
+
+def autotuned_forward(model: DynamicsModel) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """``torch.compile(mode="max-autotune")`` with inductor's freezing, per-member ``nn.Linear``:
+    inductor's CPU recipe for inference (weights pre-packed as constants, bias and ReLU fused
+    into its C++ GEMM template where that template times faster than MKL, per layer shape)."""
+    import logging
+
+    import torch._inductor.config as inductor_config
+
+    logging.getLogger("torch._inductor.select_algorithm").setLevel(logging.ERROR)  # its tuning tables
+    module = _LinearMembers(model).eval()
+    with inductor_config.patch(freezing=True, max_autotune_report_choices_stats=False):
+        compiled = torch.compile(module, mode="max-autotune")
+        with torch.no_grad():
+            for rows in (1000, 10000):   # compile and tune both shapes here, not inside the timing
+                compiled(torch.randn(E, rows, OBS), torch.randn(E, rows, ACT))
+    return torch.no_grad()(compiled)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--threads", type=int, default=2)
@@ -141,6 +187,10 @@ def main(argv: list[str] | None = None) -> int:
     compiled = torch.compile(lambda o, u: reference_next_states(model.ensemble, model.normalizer, o, u))
     compiled(torch.randn(E, 8, OBS), torch.randn(E, 8, ACT))
     print(f"torch.compile of the reference: {time.perf_counter() - t0:.0f} s to compile")
+    t0 = time.perf_counter()
+    autotuned = autotuned_forward(model)
+    print(f"torch.compile(max-autotune, freezing) of per-member nn.Linear: {time.perf_counter() - t0:.0f} s "
+          "to compile and tune")
     gemm_flops = 2 * 4096 * 256 * 256
     ok = True
     for rows in (1000, 10000):
@@ -173,6 +223,9 @@ def main(argv: list[str] | None = None) -> int:
                                                obs, act), inner)
                 variants["alternative: torch.compile(reference)"] = (_call(compiled, obs, act), inner)
                 variants["alternative: oneDNN linear+ReLU"] = (_call(onednn_forward(model), obs, act), inner)
+                torch.testing.assert_close(autotuned(obs, act), reference_next_states(model.ensemble, model.normalizer, obs, act),
+                                           atol=1e-5, rtol=1e-5)
+                variants["alternative: compile(max-autotune, freezing)"] = (_call(autotuned, obs, act), inner)
                 int8 = FusedInference(model.ensemble, model.normalizer)
                 int8.set_dtype(torch.qint8)
                 variants["alternative: int8 (fbgemm, approximate)"] = (_call(int8, obs, act), inner)
