@@ -1,7 +1,8 @@
 """Does every trick of the fast inference path still pay? Each one against the path without it.
 
 Run: ``.venv/bin/python benchmarks/bench_inference.py [--threads T] [--rounds R]`` (``make
-bench``). About a minute at the defaults. At the cheetah model size (3 members of
+bench``). About two minutes at the defaults (one of them compiling and tuning the
+``max-autotune`` variant when inductor's cache is cold). At the cheetah model size (3 members of
 27-250-250-21, ReLU), 1,000 rows per member (one planning step of one episode) and 10,000
 (ten episodes planned in one call), it times, interleaved in one process:
 

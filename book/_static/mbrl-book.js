@@ -80,6 +80,13 @@ document.addEventListener("DOMContentLoaded", () => {
   const later = () => { cancelAnimationFrame(pending); pending = requestAnimationFrame(update); };
   document.addEventListener("DOMContentLoaded", update);
   window.addEventListener("load", update);  // after fonts and MathJax have set the widths
-  window.addEventListener("resize", later);
+  // Only a change of width can change what fits; a phone's address bar showing or hiding as
+  // the reader scrolls resizes the window's height alone, many times.
+  let width = window.innerWidth;
+  window.addEventListener("resize", () => {
+    if (window.innerWidth === width) return;
+    width = window.innerWidth;
+    later();
+  });
   document.addEventListener("toggle", later, true);  // <details> dropdowns; toggle does not bubble
 })();
