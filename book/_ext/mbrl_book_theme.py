@@ -1,4 +1,4 @@
-"""The book's own small Sphinx extension: three fixes to the Jupyter Book 1 theme stack.
+"""The book's own small Sphinx extension: five fixes to the Jupyter Book 1 theme stack.
 
 Loaded from ``_config.yml`` (``sphinx.local_extensions``). Each fix is checked in a real
 browser by ``tests/browser/test_book_pages.py``.
@@ -23,13 +23,21 @@ browser by ``tests/browser/test_book_pages.py``.
    ``bibtex_reference_style: author_year``); pybtex's default labels in the bibliography were
    initials ("NKFL18"). The style ``authoryear`` registered here labels the list the same way
    and sorts it by author, year and title; every entry's URL or DOI is printed as a link.
+5. **Alt text for plots.** A notebook's plot becomes a figure with a caption (the cell's
+   ``mystnb.figure`` metadata) but its image has no alt text, so Sphinx writes the file's path
+   (``../_images/ac85....png``) into ``alt``, which is what a screen reader reads aloud and what
+   shows when the image fails to load. Such images get the first sentence of their caption
+   (math as its TeX source without backslashes), and the figure's caption is read after it.
+   Images that were given an alt text (``{figure}`` with ``:alt:``) keep theirs.
 """
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
+from docutils import nodes
 from pybtex.plugin import register_plugin
 from pybtex.style.formatting.unsrt import Style as UnsrtStyle
 from pybtex.style.labels import BaseLabelStyle
@@ -103,6 +111,47 @@ def _drop_duplicate_scripts(
     context["script_files"] = kept
 
 
+def _plain_text(node: nodes.Node) -> str:
+    """A caption's words as plain text; math as its TeX source without the backslashes."""
+    if isinstance(node, nodes.math):
+        return node.astext().replace("\\", "")
+    if isinstance(node, nodes.Text):
+        return str(node)
+    return "".join(_plain_text(child) for child in node.children)
+
+
+def first_sentence(text: str, limit: int = 200) -> str:
+    """The first sentence of ``text`` (up to its full stop), at most ``limit`` characters.
+
+    >>> first_sentence("Three noise sequences. Every step has variance 1.")
+    'Three noise sequences.'
+    >>> first_sentence("Returns of seeds 1-3 (mean 396.9 ± 22.9) against the band")
+    'Returns of seeds 1-3 (mean 396.9 ± 22.9) against the band'
+    """
+    text = " ".join(text.split())
+    match = re.search(r"[.!?](\s|$)", text)
+    sentence = text[: match.end()].strip() if match else text
+    if len(sentence) > limit:
+        sentence = sentence[: limit - 1].rsplit(" ", 1)[0] + "…"
+    return sentence
+
+
+def _alt_text_from_captions(app: Sphinx, doctree: nodes.document, docname: str) -> None:
+    """Give a captioned image without alt text its caption's first sentence (fix 5)."""
+    for figure in doctree.findall(nodes.figure):
+        captions = [child for child in figure.children if isinstance(child, nodes.caption)]
+        if not captions:
+            continue
+        text = first_sentence(_plain_text(captions[0]))
+        if not text:
+            continue
+        for image in figure.findall(nodes.image):
+            alt = image.get("alt", "")
+            uri = str(image.get("uri", ""))
+            if not alt or alt == uri or alt.endswith(Path(uri).name):
+                image["alt"] = text
+
+
 def setup(app: Sphinx) -> dict[str, Any]:
     app.connect("config-inited", _configure_repository_buttons)
     app.config.html_static_path.append(str(STATIC_DIR))
@@ -110,4 +159,5 @@ def setup(app: Sphinx) -> dict[str, Any]:
     app.add_css_file("mbrl-book.css")
     # After the themes' own handlers, so that the final list of scripts is the one cleaned.
     app.connect("html-page-context", _drop_duplicate_scripts, priority=900)
+    app.connect("doctree-resolved", _alt_text_from_captions)
     return {"parallel_read_safe": True, "parallel_write_safe": True}

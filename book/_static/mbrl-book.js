@@ -90,3 +90,119 @@ document.addEventListener("DOMContentLoaded", () => {
   });
   document.addEventListener("toggle", later, true);  // <details> dropdowns; toggle does not bubble
 })();
+
+// Figures shrunk to fit the column (a three-panel plot on a phone is a third of its width) can
+// be enlarged: a click on the image, or on the "Enlarge figure" button added under its caption,
+// opens it at its own pixel size in a full-window dialog that scrolls both ways, with the
+// caption under it. Escape, the close button or a click beside the image closes it. Only
+// images drawn at less than 80% of their own width get this; checked again when the width of
+// the window changes, like the tables above. Images that a widget draws after the page has
+// loaded (chapter 1's interactive plot) are checked when they appear; having no alt text (the
+// book's own images get theirs from book/_ext/mbrl_book_theme.py), they get the first sentence
+// of their figure's caption.
+(() => {
+  const SHRUNK = 0.8;
+  let dialog = null;
+
+  function openDialog(img) {
+    if (!dialog) {
+      dialog = document.createElement("dialog");
+      dialog.className = "mbrl-zoom";
+      dialog.setAttribute("aria-label", "Enlarged figure");
+      const close = document.createElement("button");
+      close.type = "button";
+      close.className = "mbrl-zoom-close";
+      close.setAttribute("aria-label", "Close the enlarged figure");
+      close.textContent = "×";
+      close.addEventListener("click", () => dialog.close());
+      const box = document.createElement("div");
+      box.className = "mbrl-zoom-box";
+      // A click beside the image (on the box, not on what it holds) closes the dialog.
+      box.addEventListener("click", (event) => { if (event.target === box) dialog.close(); });
+      dialog.append(close, box);
+      dialog.addEventListener("close", () => { box.replaceChildren(); });
+      document.body.append(dialog);
+    }
+    const box = dialog.querySelector(".mbrl-zoom-box");
+    const copy = document.createElement("img");
+    copy.src = img.currentSrc || img.src;
+    copy.alt = img.alt;
+    copy.style.width = img.naturalWidth + "px";
+    const items = [copy];
+    const caption = img.closest("figure")?.querySelector("figcaption");
+    if (caption) {
+      const text = caption.cloneNode(true);
+      text.querySelectorAll(".mbrl-zoom-open, a.headerlink").forEach((el) => el.remove());
+      const p = document.createElement("div");
+      p.className = "mbrl-zoom-caption";
+      p.style.maxWidth = img.naturalWidth + "px";
+      p.append(...text.childNodes);
+      // A link in the caption (an equation, a section) leads into the page: close to show it.
+      p.querySelectorAll("a").forEach((a) => a.addEventListener("click", () => dialog.close()));
+      items.push(p);
+    }
+    box.replaceChildren(...items);
+    dialog.showModal();
+    box.scrollTo(0, 0);
+  }
+
+  function captionSentence(caption) {
+    const text = (caption.querySelector(".caption-text") || caption).textContent;
+    const words = text.replace(/\s+/g, " ").trim();
+    const end = words.search(/[.!?](\s|$)/);
+    return end < 0 ? words : words.slice(0, end + 1);
+  }
+
+  function update() {
+    for (const img of document.querySelectorAll("article.bd-article figure img")) {
+      const figureCaption = img.closest("figure").querySelector("figcaption");
+      if (!img.getAttribute("alt") && figureCaption) img.alt = captionSentence(figureCaption);
+      if (img.closest("a") || !img.naturalWidth) continue;
+      const shrunk = img.clientWidth > 0 && img.clientWidth < SHRUNK * img.naturalWidth;
+      img.classList.toggle("mbrl-zoomable", shrunk);
+      const caption = figureCaption;
+      let button = caption?.querySelector(".mbrl-zoom-open");
+      if (shrunk && caption && !button) {
+        button = document.createElement("button");
+        button.type = "button";
+        button.className = "mbrl-zoom-open";
+        button.textContent = "Enlarge figure";
+        button.addEventListener("click", () => openDialog(img));
+        caption.append(button);
+      }
+      if (button) button.hidden = !shrunk;
+      if (!img.dataset.mbrlZoom) {
+        img.dataset.mbrlZoom = "1";
+        img.addEventListener("click", () => { if (img.classList.contains("mbrl-zoomable")) openDialog(img); });
+      }
+    }
+  }
+
+  let pending = 0;
+  const later = () => { cancelAnimationFrame(pending); pending = requestAnimationFrame(update); };
+  window.addEventListener("load", update);  // images have their natural size by now
+  // Images added later (widgets render after the load event) are checked once they have loaded.
+  const watch = new MutationObserver((records) => {
+    for (const record of records) {
+      for (const node of record.addedNodes) {
+        if (node.nodeType !== Node.ELEMENT_NODE) continue;
+        const images = node.tagName === "IMG" ? [node] : node.querySelectorAll("img");
+        for (const img of images) {
+          if (img.complete) later();
+          else img.addEventListener("load", later, { once: true });
+        }
+      }
+    }
+  });
+  document.addEventListener("DOMContentLoaded", () => {
+    const article = document.querySelector("article.bd-article");
+    if (article) watch.observe(article, { childList: true, subtree: true });
+  });
+  let width = window.innerWidth;
+  window.addEventListener("resize", () => {
+    if (window.innerWidth === width) return;
+    width = window.innerWidth;
+    later();
+  });
+  document.addEventListener("toggle", later, true);
+})();

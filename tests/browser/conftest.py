@@ -155,6 +155,17 @@ def context(request, browser) -> Iterator[object]:
         ctx.close()
 
 
+@pytest.fixture
+def phone_context(browser) -> Iterator[object]:
+    """A fresh browser context of a phone's width only, for tests of the phone layout."""
+    ctx = browser.new_context(viewport=PHONE_VIEWPORT)
+    ctx.window = "phone"
+    try:
+        yield ctx
+    finally:
+        ctx.close()
+
+
 @pytest.fixture(scope="session")
 def screenshot_dir() -> Path:
     """Folder for the full-page screenshots (git-ignored test artifacts)."""

@@ -19,7 +19,10 @@ Chromium loads the page from a local server and the test checks that:
   cards on a phone and in smaller type elsewhere) fails;
 - the rendered text shows no raw markdown table syntax (``| --- |`` rows, lines of ``|`` cells)
   and no ``NBVAL`` marker, outside code;
-- every image of a figure or an animation in the text has a visible caption;
+- every image of a figure or an animation in the text has a visible caption and an alt text
+  that is not its file's path (``book/_ext/mbrl_book_theme.py`` takes it from the caption);
+- every figure image drawn at less than 80% of its own width can be enlarged
+  (``mbrl-book.js`` marks it; ``test_shrunk_figure_enlarges`` opens and closes one);
 - the header offers one search entry point, and the visible sidebar button works: on a phone it
   opens the table of contents, on a desktop it folds the sidebar away;
 - while ``repository.url`` in ``_config.yml`` is empty, no page links to Binder, Colab or a
@@ -302,6 +305,20 @@ UNCAPTIONED_IMAGES_JS = r"""() => [...document.querySelectorAll("article.bd-arti
     return (img.getAttribute("src") || "").slice(0, 60) + (section ? ` in #${section.id}` : "");
   })"""
 
+# Images whose alt text is a file path (what Sphinx writes when an image has none): a screen
+# reader would read the path aloud.
+PATH_ALT_JS = r"""() => [...document.querySelectorAll("article.bd-article img")]
+  .filter(img => { const alt = (img.getAttribute("alt") || "").trim();
+                   return !alt || /\.(png|jpe?g|gif|svg|webp)$/i.test(alt) || alt.includes("_images/"); })
+  .map(img => (img.getAttribute("src") || "").slice(0, 60))"""
+
+# Figure images drawn much smaller than their own width (a three-panel plot on a phone) that
+# mbrl-book.js did not make enlargeable.
+SHRUNK_NOT_ZOOMABLE_JS = r"""() => [...document.querySelectorAll("article.bd-article figure img")]
+  .filter(img => !img.closest("a") && img.clientWidth > 0 && img.naturalWidth > 0
+                 && img.clientWidth < 0.8 * img.naturalWidth && !img.classList.contains("mbrl-zoomable"))
+  .map(img => `${(img.getAttribute("src") || "").slice(0, 60)} (drawn at ${img.clientWidth} of ${img.naturalWidth} px)`)"""
+
 # Search entry points a reader can see (fields and icon buttons).
 VISIBLE_SEARCH_JS = r"""() => [...document.querySelectorAll(
     ".search-button-field, .search-button, form.bd-search input")]
@@ -498,6 +515,8 @@ def test_page(docname: str, context, base_url: str, html_dir: Path, screenshot_d
         unfitted = page.evaluate(UNFITTED_TABLES_JS)
         reader_text = page.evaluate(READER_TEXT_JS)
         uncaptioned = page.evaluate(UNCAPTIONED_IMAGES_JS)
+        path_alts = page.evaluate(PATH_ALT_JS)
+        not_zoomable = page.evaluate(SHRUNK_NOT_ZOOMABLE_JS)
         searches = page.evaluate(VISIBLE_SEARCH_JS)
         launch_links = page.evaluate(LAUNCH_LINKS_JS)
         toc_state = _click_sidebar_button(page)
@@ -559,6 +578,8 @@ def test_page(docname: str, context, base_url: str, html_dir: Path, screenshot_d
     if "NBVAL" in reader_text:
         problems.append("an NBVAL marker shows in the rendered text (use nbval's cell tags)")
     problems += [f"image without a visible caption: {img}" for img in uncaptioned]
+    problems += [f"image whose alt text is its file path: {img}" for img in path_alts]
+    problems += [f"figure shrunk with no way to enlarge it: {img}" for img in not_zoomable]
     if searches != 1:
         problems.append(f"{searches} visible search entry points in a {window} window, expected 1")
     if not repository_url() and launch_links:
@@ -578,3 +599,51 @@ def test_page(docname: str, context, base_url: str, html_dir: Path, screenshot_d
     )
     if problems:
         pytest.fail(f"{url}:\n  " + "\n  ".join(problems), pytrace=False)
+
+
+# A page whose first figure is a three-panel plot, much wider than a phone's column.
+WIDE_FIGURE_PAGE = "notebooks/08_beyond"
+
+DIALOG_STATE_JS = r"""() => {
+  const dialog = document.querySelector("dialog.mbrl-zoom");
+  const img = dialog && dialog.querySelector("img");
+  return dialog ? {open: dialog.open, width: img ? img.getBoundingClientRect().width : 0,
+                   caption: (dialog.querySelector(".mbrl-zoom-caption") || {innerText: ""}).innerText}
+                : {open: false, width: 0, caption: ""};
+}"""
+
+
+def test_shrunk_figure_enlarges(phone_context, base_url: str, html_dir: Path) -> None:
+    """On a phone, a wide figure opens at its own size, with its caption, and closes again."""
+    if not (html_dir / f"{WIDE_FIGURE_PAGE}.html").is_file():
+        pytest.fail(f"{WIDE_FIGURE_PAGE} was not built", pytrace=False)
+    page = phone_context.new_page()
+    page.goto(f"{base_url}/{WIDE_FIGURE_PAGE}.html", wait_until="load", timeout=PAGE_TIMEOUT_MS)
+    page.evaluate(WAIT_FOR_IMAGES_JS)
+    img = page.locator("article.bd-article figure img.mbrl-zoomable").first
+    img.wait_for(state="attached", timeout=PAGE_TIMEOUT_MS)
+    natural = img.evaluate("el => el.naturalWidth")
+    drawn = img.evaluate("el => el.clientWidth")
+    assert drawn < 0.8 * natural, f"the first figure is drawn at {drawn} of {natural} px"
+
+    button = page.locator("figcaption .mbrl-zoom-open").first
+    assert button.is_visible(), "no visible 'Enlarge figure' button under the caption"
+    button.click()
+    state = page.evaluate(DIALOG_STATE_JS)
+    assert state["open"], "the button did not open the dialog"
+    assert abs(state["width"] - natural) <= 1, (
+        f"the enlarged image is {state['width']} px wide, not its own {natural} px"
+    )
+    assert state["caption"].strip(), "the dialog does not show the figure's caption"
+    page.keyboard.press("Escape")
+    assert not page.evaluate(DIALOG_STATE_JS)["open"], "Escape did not close the dialog"
+
+    img.click()
+    assert page.evaluate(DIALOG_STATE_JS)["open"], "a click on the image did not open the dialog"
+    page.locator("dialog.mbrl-zoom .mbrl-zoom-close").click()
+    assert not page.evaluate(DIALOG_STATE_JS)["open"], "the close button did not close the dialog"
+    width = page.evaluate("document.documentElement.scrollWidth")
+    window = page.evaluate("window.innerWidth")
+    assert width <= window + 2, (
+        f"the page is {width} px wide in a {window} px window after the dialog"
+    )
