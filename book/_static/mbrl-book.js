@@ -167,7 +167,9 @@ document.addEventListener("DOMContentLoaded", () => {
         button.type = "button";
         button.className = "mbrl-zoom-open";
         button.textContent = "Enlarge figure";
-        button.addEventListener("click", () => openDialog(img));
+        // The figure's image at the time of the click: a widget may have drawn a new one.
+        const figure = img.closest("figure");
+        button.addEventListener("click", () => openDialog(figure.querySelector("img.mbrl-zoomable") || img));
         caption.append(button);
       }
       if (button) button.hidden = !shrunk;
