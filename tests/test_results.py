@@ -11,6 +11,7 @@ from mbrl_lib.experiments.config import make_config
 from mbrl_lib.experiments.report import describe, run_dirs, summarize, unfinished_runs, write_report
 from mbrl_lib.experiments.reproduce import EXPERIMENTS
 from mbrl_lib.experiments.run_folder import (
+    COLLECTED_SUFFIX,
     METRIC_COLUMNS,
     RunFolder,
     read_metrics,
@@ -83,7 +84,15 @@ def test_an_unfinished_committed_run_can_be_continued(run):
     size = sum(p.stat().st_size for p in ckpts[0].iterdir())
     assert size < 26_000_000, f"{run}: checkpoint of {size / 1e6:.1f} MB"
     rows = read_metrics(run / "metrics.csv")
-    assert int(ckpts[0].name) == len(rows) - 1, "metrics.csv and the checkpoint disagree"
+    # the checkpoint holds the last iteration in metrics.csv; one taken after the data collection
+    # of the next iteration (``<k>-collected``) holds that too, and k is the next row to come
+    ckpt = folder.load_checkpoint()
+    assert ckpt is not None and ckpt.path == ckpts[0]
+    assert ckpt.iteration == len(rows) - 1, "metrics.csv and the checkpoint disagree"
+    if ckpt.path.name.endswith(COLLECTED_SUFFIX):
+        assert ckpt.collected == len(rows), f"{ckpt.path.name} does not hold iteration {len(rows)}'s data"
+    else:
+        assert ckpt.collected is None, f"{ckpt.path.name} holds a data collection but is not named so"
     info = json.loads((run / "run_info.json").read_text())
     assert info["segments"] and all(s["stopped"] in ("budget", "finished") for s in info["segments"])
 
