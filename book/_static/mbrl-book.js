@@ -31,6 +31,25 @@ document.addEventListener("DOMContentLoaded", () => {
   }
 });
 
+// Runs update() once the page has loaded (fonts, MathJax and images have their sizes by then)
+// and again, at most once per frame, whenever what fits the column can change: the window's
+// width (a phone turned sideways; a phone's address bar showing or hiding as the reader scrolls
+// resizes the height alone, many times) or a dropdown opening (what is inside a closed one has
+// no size yet). Returns the scheduling function, for other triggers.
+function refitOnLayoutChange(update) {
+  let pending = 0;
+  const later = () => { cancelAnimationFrame(pending); pending = requestAnimationFrame(update); };
+  window.addEventListener("load", update);
+  let width = window.innerWidth;
+  window.addEventListener("resize", () => {
+    if (window.innerWidth === width) return;
+    width = window.innerWidth;
+    later();
+  });
+  document.addEventListener("toggle", later, true);  // <details> dropdowns; toggle does not bubble
+  return later;
+}
+
 // Tables wider than the text column. On a phone (below the stylesheet's 576 px breakpoint) such
 // a table reads as cards: one card per row, each cell under its column's name (class
 // "mbrl-cards" and a data-label per cell; mbrl-book.css draws them), if it has a single header
@@ -76,19 +95,8 @@ document.addEventListener("DOMContentLoaded", () => {
     }
   }
 
-  let pending = 0;
-  const later = () => { cancelAnimationFrame(pending); pending = requestAnimationFrame(update); };
   document.addEventListener("DOMContentLoaded", update);
-  window.addEventListener("load", update);  // after fonts and MathJax have set the widths
-  // Only a change of width can change what fits; a phone's address bar showing or hiding as
-  // the reader scrolls resizes the window's height alone, many times.
-  let width = window.innerWidth;
-  window.addEventListener("resize", () => {
-    if (window.innerWidth === width) return;
-    width = window.innerWidth;
-    later();
-  });
-  document.addEventListener("toggle", later, true);  // <details> dropdowns; toggle does not bubble
+  refitOnLayoutChange(update);
 })();
 
 // Figures shrunk to fit the column (a three-panel plot on a phone is a third of its width) can
@@ -146,6 +154,7 @@ document.addEventListener("DOMContentLoaded", () => {
     box.scrollTo(0, 0);
   }
 
+  // The rule of first_sentence() in book/_ext/mbrl_book_theme.py, for images drawn in the browser.
   function captionSentence(caption) {
     const text = (caption.querySelector(".caption-text") || caption).textContent;
     const words = text.replace(/\s+/g, " ").trim();
@@ -155,12 +164,12 @@ document.addEventListener("DOMContentLoaded", () => {
 
   function update() {
     for (const img of document.querySelectorAll("article.bd-article figure img")) {
-      const figureCaption = img.closest("figure").querySelector("figcaption");
-      if (!img.getAttribute("alt") && figureCaption) img.alt = captionSentence(figureCaption);
+      const figure = img.closest("figure");
+      const caption = figure.querySelector("figcaption");
+      if (!img.getAttribute("alt") && caption) img.alt = captionSentence(caption);
       if (img.closest("a") || !img.naturalWidth) continue;
       const shrunk = img.clientWidth > 0 && img.clientWidth < SHRUNK * img.naturalWidth;
       img.classList.toggle("mbrl-zoomable", shrunk);
-      const caption = figureCaption;
       let button = caption?.querySelector(".mbrl-zoom-open");
       if (shrunk && caption && !button) {
         button = document.createElement("button");
@@ -168,7 +177,6 @@ document.addEventListener("DOMContentLoaded", () => {
         button.className = "mbrl-zoom-open";
         button.textContent = "Enlarge figure";
         // The figure's image at the time of the click: a widget may have drawn a new one.
-        const figure = img.closest("figure");
         button.addEventListener("click", () => openDialog(figure.querySelector("img.mbrl-zoomable") || img));
         caption.append(button);
       }
@@ -180,9 +188,7 @@ document.addEventListener("DOMContentLoaded", () => {
     }
   }
 
-  let pending = 0;
-  const later = () => { cancelAnimationFrame(pending); pending = requestAnimationFrame(update); };
-  window.addEventListener("load", update);  // images have their natural size by now
+  const later = refitOnLayoutChange(update);
   // Images added later (widgets render after the load event) are checked once they have loaded.
   const watch = new MutationObserver((records) => {
     for (const record of records) {
@@ -200,11 +206,4 @@ document.addEventListener("DOMContentLoaded", () => {
     const article = document.querySelector("article.bd-article");
     if (article) watch.observe(article, { childList: true, subtree: true });
   });
-  let width = window.innerWidth;
-  window.addEventListener("resize", () => {
-    if (window.innerWidth === width) return;
-    width = window.innerWidth;
-    later();
-  });
-  document.addEventListener("toggle", later, true);
 })();

@@ -141,29 +141,29 @@ def browser() -> Iterator[object]:
             chromium.close()
 
 
+def _window_context(browser, window: str) -> Iterator[object]:
+    """A fresh context of one of the WIDTHS, named by ``context.window``; closed afterwards."""
+    ctx = browser.new_context(viewport=WIDTHS[window])
+    ctx.window = window
+    try:
+        yield ctx
+    finally:
+        ctx.close()
+
+
 @pytest.fixture(params=sorted(WIDTHS))
 def context(request, browser) -> Iterator[object]:
     """A fresh browser context (no cache, no stored theme mode), once desktop- and once phone-sized.
 
     ``context.window`` names the width ("desktop" or "phone") for the test.
     """
-    ctx = browser.new_context(viewport=WIDTHS[request.param])
-    ctx.window = request.param
-    try:
-        yield ctx
-    finally:
-        ctx.close()
+    yield from _window_context(browser, request.param)
 
 
 @pytest.fixture
 def phone_context(browser) -> Iterator[object]:
     """A fresh browser context of a phone's width only, for tests of the phone layout."""
-    ctx = browser.new_context(viewport=PHONE_VIEWPORT)
-    ctx.window = "phone"
-    try:
-        yield ctx
-    finally:
-        ctx.close()
+    yield from _window_context(browser, "phone")
 
 
 @pytest.fixture(scope="session")
