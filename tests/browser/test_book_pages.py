@@ -53,6 +53,10 @@ LOCAL_HOSTS = {"127.0.0.1", "localhost"}
 # URL schemes that never leave the browser.
 INTERNAL_SCHEMES = {"data", "blob", "about", "javascript", "mailto"}
 PAGE_TIMEOUT_MS = 30_000
+# How long the page must go without an open request before the checks read it (Playwright's own
+# "networkidle" also uses 500 ms), and how long to wait for that at most.
+QUIET_MS = 500
+SETTLE_TIMEOUT_MS = 60_000
 MAX_SCREENSHOT_HEIGHT = 16_000  # Chromium's largest texture is 16384 px
 
 
@@ -377,6 +381,27 @@ def _url_to_page(url: str, base_url: str) -> str | None:
     return path[: -len(".html")] if path.endswith(".html") else path
 
 
+def _wait_until_quiet(page, in_flight: dict[object, str]) -> list[str]:
+    """Wait until no request has been open for ``QUIET_MS``; the URLs still open if that never came.
+
+    Playwright's ``wait_for_load_state("networkidle")`` does the same but, when it times out, says
+    only that it timed out (once on CI, for chapter 01 in the phone window, with nothing else
+    wrong on the page). Counting the requests ourselves, from the page's request, requestfinished
+    and requestfailed events, names what is still open when a page really does hang.
+    """
+    deadline = time.monotonic() + SETTLE_TIMEOUT_MS / 1000
+    quiet_since = None
+    while time.monotonic() < deadline:
+        if in_flight:
+            quiet_since = None
+        elif quiet_since is None:
+            quiet_since = time.monotonic()
+        elif time.monotonic() - quiet_since >= QUIET_MS / 1000:
+            return []
+        page.wait_for_timeout(50)  # lets Playwright deliver the page's events meanwhile
+    return sorted(set(in_flight.values()))
+
+
 def _full_page_screenshot(page, path: Path) -> None:
     """Screenshot the whole page as a window as tall as the page would show it.
 
@@ -445,9 +470,17 @@ def test_page(docname: str, context, base_url: str, html_dir: Path, screenshot_d
     external: list[str] = []
     page = context.new_page()
 
+    # Requests sent and not yet answered (Playwright hands the same Request object to all three
+    # events): the checks below wait until none is open.
+    in_flight: dict[object, str] = {}
+
     def on_request(request) -> None:
+        in_flight[request] = request.url
         if not _is_local(request.url):
             external.append(f"{request.resource_type} {request.url}")
+
+    def on_request_done(request) -> None:
+        in_flight.pop(request, None)
 
     def block_external(route) -> None:
         # Offline reading: anything the page needs must come from the book's own files.
@@ -474,6 +507,7 @@ def test_page(docname: str, context, base_url: str, html_dir: Path, screenshot_d
             problems.append(f"HTTP {response.status} for {response.url}")
 
     def on_requestfailed(request) -> None:
+        on_request_done(request)
         if _is_local(request.url):  # external ones are reported below, once
             problems.append(f"request failed: {request.url} ({request.failure})")
 
@@ -482,6 +516,7 @@ def test_page(docname: str, context, base_url: str, html_dir: Path, screenshot_d
     page.on("pageerror", on_pageerror)
     page.on("response", on_response)
     page.on("requestfailed", on_requestfailed)
+    page.on("requestfinished", on_request_done)
     context.route("**/*", block_external)
 
     window = context.window  # "desktop" or "phone" (conftest.py)
@@ -506,7 +541,12 @@ def test_page(docname: str, context, base_url: str, html_dir: Path, screenshot_d
             else:
                 problems.append("the page has math but MathJax did not load")
             math = page.evaluate(MATH_STATE_JS)
-        page.wait_for_load_state("networkidle", timeout=PAGE_TIMEOUT_MS)
+        still_open = _wait_until_quiet(page, in_flight)
+        if still_open:
+            problems.append(
+                f"requests still open {SETTLE_TIMEOUT_MS / 1000:.0f} s after load and typesetting: "
+                f"{still_open[:5]}"
+            )
         sheets = page.evaluate(STYLESHEETS_NOT_LOADED_JS)
         links = page.evaluate(LINKS_JS)
         sidebar = page.evaluate(SIDEBAR_JS)
