@@ -45,7 +45,7 @@ test: $(STAMP)
 	$(MAKE) test-browser
 
 test-unit: $(STAMP)
-	$(VENV)/bin/ruff check mbrl_lib tests benchmarks book/media
+	$(VENV)/bin/ruff check mbrl_lib tests benchmarks book/media notebooks
 	$(VENV)/bin/pytest -q -p no:cacheprovider tests
 	@# the docstrings' examples run as written
 	$(VENV)/bin/pytest -q -p no:cacheprovider --doctest-modules mbrl_lib
