@@ -269,6 +269,29 @@ def test_report_marks_runs_made_on_a_previous_task_and_lists_unfinished_ones(tmp
     assert mbrl(["report", str(tmp_path / "nowhere")]) == 2
 
 
+def test_report_names_the_runs_made_before_min_and_max_were_recorded(tmp_path):
+    import csv
+
+    from mbrl_lib.experiments.report import write_report
+
+    results = tmp_path / "results"
+    new, old = results / "obstacles_1_iter" / "seed1", results / "obstacles_1_iter" / "seed2"
+    run_experiment(tiny(1), new)
+    run_experiment(tiny(1), old)
+    rows = read_metrics(old / "metrics.csv")
+    columns = [k for k in rows[0] if k not in ("eval_return_min", "eval_return_max")]
+    with open(old / "metrics.csv", "w", newline="") as f:   # as written before the two columns existed
+        writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    text = write_report(results, details=True)
+    assert "recorded the minimum and maximum (obstacles_1_iter/seed2); making it again" in text
+    assert text.split("### obstacles_1_iter/seed2")[1].count("n/a") == 2
+    assert "n/a" not in text.split("### obstacles_1_iter/seed1")[1].split("###")[0]
+    old.rename(tmp_path / "elsewhere")
+    assert "before metrics.csv recorded" not in write_report(results, details=True)
+
+
 def test_a_resume_on_a_redefined_task_is_refused(tmp_path, monkeypatch):
     from mbrl_lib.experiments import ConfigError
 

@@ -606,8 +606,19 @@ def write_report(results: str | Path = "results", details: bool = False) -> str:
         lines += ["", "## Unfinished runs", "", unfinished or "None."]
         lines += ["", "## Provenance", "", provenance_table(results)]
         lines += ["", "## Evaluation returns per iteration (MPC runs)"]
-        for run in run_dirs(results):
-            cfg = yaml.safe_load((run / "config.yaml").read_text())
-            if cfg.get("algorithm", "mpc") == "mpc" and cfg.get("num_eval_trajectories"):
-                lines += ["", f"### {run.parent.name}/{run.name}", "", iteration_statistics_table(run)]
+        mpc_runs = [run for run in run_dirs(results)
+                    if (cfg := yaml.safe_load((run / "config.yaml").read_text())).get("algorithm", "mpc") == "mpc"
+                    and cfg.get("num_eval_trajectories")]
+        # Which runs predate the min/max columns of metrics.csv: named, so that an n/a is not
+        # read as a failed evaluation.
+        without_extremes = [f"{run.parent.name}/{run.name}" for run in mpc_runs
+                            if any(math.isnan(r["min"]) for r in iteration_statistics(run))]
+        lines += ["", "Per iteration, the average, standard deviation, minimum and maximum of the returns "
+                  "of the evaluation episodes (metrics.csv: eval_return, eval_return_std, "
+                  "eval_return_min, eval_return_max)."]
+        if without_extremes:
+            lines[-1] += (" *n/a*: the run was made before metrics.csv recorded the minimum and maximum "
+                          f"({', '.join(without_extremes)}); making it again fills them in.")
+        for run in mpc_runs:
+            lines += ["", f"### {run.parent.name}/{run.name}", "", iteration_statistics_table(run)]
     return "\n".join(lines) + "\n"
