@@ -9,7 +9,7 @@ import yaml
 
 from mbrl_lib.experiments.config import make_config
 from mbrl_lib.experiments.report import describe, run_dirs, summarize, unfinished_runs, write_report
-from mbrl_lib.experiments.reproduce import EXPERIMENTS
+from mbrl_lib.experiments.reproduce import BEYOND_ASSIGNMENTS, EXPERIMENTS
 from mbrl_lib.experiments.run_folder import (
     COLLECTED_SUFFIX,
     METRIC_COLUMNS,
@@ -55,7 +55,7 @@ def test_run_folder_is_complete(run):
         assert key in info, f"{run}/run_info.json lacks {key}"
     assert info["command"].startswith("mbrl run "), info["command"]
     label = run.parent.name
-    known = {e.label: e for e in EXPERIMENTS}
+    known = {e.label: e for e in EXPERIMENTS + BEYOND_ASSIGNMENTS}   # the assignments' and those past them
     assert label in known, f"{label} is not an experiment of mbrl_lib.experiments.reproduce"
     for override in known[label].overrides:
         key, value = override.split("=")
