@@ -508,14 +508,14 @@ def iteration_statistics(run: str | Path) -> list[dict[str, float]]:
              "max": r.get("eval_return_max", nan)} for r in rows]
 
 
-def iteration_statistics_table(run: str | Path) -> str:
-    """:func:`iteration_statistics` as a markdown table."""
+def iteration_statistics_table(run: str | Path, rows: list[dict[str, float]] | None = None) -> str:
+    """:func:`iteration_statistics` as a markdown table (``rows``: those statistics, if already read)."""
     def cell(v: float) -> str:
         return "n/a" if math.isnan(v) else f"{v:.1f}"
 
     lines = ["| iteration | env steps | average | std | min | max |", "| --- | --- | --- | --- | --- | --- |"]
     lines += [f"| {r['iteration']} | {r['env_steps']} | {cell(r['average'])} | {cell(r['std'])} | "
-              f"{cell(r['min'])} | {cell(r['max'])} |" for r in iteration_statistics(run)]
+              f"{cell(r['min'])} | {cell(r['max'])} |" for r in (rows if rows is not None else iteration_statistics(run))]
     return "\n".join(lines) + "\n"
 
 
@@ -606,19 +606,21 @@ def write_report(results: str | Path = "results", details: bool = False) -> str:
         lines += ["", "## Unfinished runs", "", unfinished or "None."]
         lines += ["", "## Provenance", "", provenance_table(results)]
         lines += ["", "## Evaluation returns per iteration (MPC runs)"]
-        mpc_runs = [run for run in run_dirs(results)
-                    if (cfg := yaml.safe_load((run / "config.yaml").read_text())).get("algorithm", "mpc") == "mpc"
-                    and cfg.get("num_eval_trajectories")]
+        statistics = {}  # MPC run -> its per-iteration evaluation statistics
+        for run in run_dirs(results):
+            cfg = yaml.safe_load((run / "config.yaml").read_text())
+            if cfg.get("algorithm", "mpc") == "mpc" and cfg.get("num_eval_trajectories"):
+                statistics[run] = iteration_statistics(run)
         # Which runs predate the min/max columns of metrics.csv: named, so that an n/a is not
         # read as a failed evaluation.
-        without_extremes = [f"{run.parent.name}/{run.name}" for run in mpc_runs
-                            if any(math.isnan(r["min"]) for r in iteration_statistics(run))]
+        without_extremes = [f"{run.parent.name}/{run.name}" for run, rows in statistics.items()
+                            if any(math.isnan(r["min"]) for r in rows)]
         lines += ["", "Per iteration, the average, standard deviation, minimum and maximum of the returns "
                   "of the evaluation episodes (metrics.csv: eval_return, eval_return_std, "
                   "eval_return_min, eval_return_max)."]
         if without_extremes:
             lines[-1] += (" *n/a*: the run was made before metrics.csv recorded the minimum and maximum "
                           f"({', '.join(without_extremes)}); making it again fills them in.")
-        for run in mpc_runs:
-            lines += ["", f"### {run.parent.name}/{run.name}", "", iteration_statistics_table(run)]
+        for run, rows in statistics.items():
+            lines += ["", f"### {run.parent.name}/{run.name}", "", iteration_statistics_table(run, rows)]
     return "\n".join(lines) + "\n"
