@@ -120,6 +120,13 @@ def test_every_experiment_gets_a_paragraph_from_its_data():
             assert f"**{s.verdict}**" in text
         if s.final and not any(v != v for v in s.final) and len(s.final) == 1:
             assert f"{s.final[0]:.1f}" in text
+        # iteration 0 is named by what it is: a model of random data for MPC, SAC's first round
+        # of updates for MBPO and SAC (whose iteration 0 is no model trained on random data)
+        if "at iteration 0" in text:
+            algorithm = yaml.safe_load((RESULTS / s.experiment / f"seed{s.seeds[0]}" / "config.yaml")
+                                       .read_text()).get("algorithm")
+            assert ("(trained on the random data only)" in text) == (algorithm == "mpc"), s.experiment
+            assert ("SAC after its first round of updates" in text) == (algorithm == "mbpo"), s.experiment
 
 
 def test_final_evaluations_and_standard_errors_read_the_run_files(tmp_path):

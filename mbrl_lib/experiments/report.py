@@ -341,12 +341,23 @@ def _change_in_errors(runs: list[Path]) -> str:
     return ""
 
 
+def _first_iteration(cfg: dict) -> str:
+    """What a run's iteration 0 evaluates, from its config, as a parenthesis for :func:`describe`."""
+    if cfg.get("algorithm") == "mbpo":
+        if int(cfg.get("mbpo_rollout_length", 0)) == 0:
+            return "SAC after its first round of updates, on the random data"
+        return "SAC after its first round of updates, on the random data and model rollouts from it"
+    return "trained on the random data only"
+
+
 def describe(results: str | Path = "results") -> dict[str, str]:
     """A paragraph per experiment, computed from its runs: experiment name -> text.
 
-    It states the final and best evaluation returns, how the curve moved from iteration 0
-    (one model trained on random data only) to the end and how that change compares with its
-    noise (:func:`_change_in_errors`), and the verdict. Nothing in it is typed in.
+    It states the final and best evaluation returns, how the curve moved from iteration 0 to the
+    end and how that change compares with its noise (:func:`_change_in_errors`), and the verdict.
+    Iteration 0 is named by what it is (:func:`_first_iteration`): for MPC one model trained on
+    the random data only, for MBPO and SAC the actor after its first round of updates. Nothing in
+    it is typed in.
     """
     groups = _runs_by_experiment(results)
     out: dict[str, str] = {}
@@ -358,11 +369,12 @@ def describe(results: str | Path = "results") -> dict[str, str]:
                     f"({seeds}).")
         else:
             ret, _ = _curve(runs)  # the spread is judged per run (_change_in_errors)
+            cfg = yaml.safe_load((runs[0] / "config.yaml").read_text())
             text = f"Final evaluation return {_mean_spread(s.final)} ({seeds}, {s.env_steps_text} env steps)"
             if len(ret) > 1:
                 change = ret[-1] - ret[0]
                 best_it = int(np.nanargmax(ret))
-                text += (f"; from {ret[0]:.1f} at iteration 0 (trained on the random data only) it "
+                text += (f"; from {ret[0]:.1f} at iteration 0 ({_first_iteration(cfg)}) it "
                          f"{'rose' if change > 0 else 'fell'} by {abs(change):.1f}{_change_in_errors(runs)}, "
                          f"with the best iteration {best_it} at {ret[best_it]:.1f}")
             text += "."
