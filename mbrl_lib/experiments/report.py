@@ -341,13 +341,13 @@ def _change_in_errors(runs: list[Path]) -> str:
     return ""
 
 
-def _first_iteration(cfg: dict) -> str:
+def _first_iteration(run: Path) -> str:
     """What a run's iteration 0 evaluates, from its config, as a parenthesis for :func:`describe`."""
-    if cfg.get("algorithm") == "mbpo":
-        if int(cfg.get("mbpo_rollout_length", 0)) == 0:
-            return "SAC after its first round of updates, on the random data"
-        return "SAC after its first round of updates, on the random data and model rollouts from it"
-    return "trained on the random data only"
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    if cfg.get("algorithm") != "mbpo":
+        return "trained on the random data only"
+    rollouts = " and model rollouts from it" if int(cfg.get("mbpo_rollout_length", 0)) > 0 else ""
+    return f"SAC after its first round of updates, on the random data{rollouts}"
 
 
 def describe(results: str | Path = "results") -> dict[str, str]:
@@ -369,12 +369,11 @@ def describe(results: str | Path = "results") -> dict[str, str]:
                     f"({seeds}).")
         else:
             ret, _ = _curve(runs)  # the spread is judged per run (_change_in_errors)
-            cfg = yaml.safe_load((runs[0] / "config.yaml").read_text())
             text = f"Final evaluation return {_mean_spread(s.final)} ({seeds}, {s.env_steps_text} env steps)"
             if len(ret) > 1:
                 change = ret[-1] - ret[0]
                 best_it = int(np.nanargmax(ret))
-                text += (f"; from {ret[0]:.1f} at iteration 0 ({_first_iteration(cfg)}) it "
+                text += (f"; from {ret[0]:.1f} at iteration 0 ({_first_iteration(runs[0])}) it "
                          f"{'rose' if change > 0 else 'fell'} by {abs(change):.1f}{_change_in_errors(runs)}, "
                          f"with the best iteration {best_it} at {ret[best_it]:.1f}")
             text += "."
