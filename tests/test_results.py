@@ -4,6 +4,7 @@ import json
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -213,3 +214,31 @@ def test_seed_runs_lists_every_seed_in_numeric_order(tmp_path):
     assert [run_progress(r) for r in runs] == [(2, 2), (1, 2), (2, 2)]
     assert run_dirs(tmp_path) == [tmp_path / "toy" / "seed1", tmp_path / "toy" / "seed10"]  # finished only
     assert seed_runs(tmp_path, "missing") == []
+
+
+def test_cumulative_planning_gflop_counts_planned_collection_and_evaluation(tmp_path):
+    from mbrl_lib.experiments.report import cumulative_planning_gflop
+
+    run = tmp_path / "toy" / "seed1"
+    run.mkdir(parents=True)
+    (run / "config.yaml").write_text(yaml.safe_dump({"seed": 1, "num_eval_trajectories": 2, "num_iters": 3}))
+    (run / "metrics.csv").write_text("iteration,env_steps,eval_return,eval_ep_len\n"
+                                     "0,100,-5,10\n1,150,-4,20\n2,200,-3,20\n")
+    (run / "run_info.json").write_text(json.dumps({"planning": {"model_gflop_per_decision": 0.5}}))
+    # iteration 0: random collection, 2 x 10 planned evaluation steps; then 50 collected + 2 x 20 each
+    assert cumulative_planning_gflop(run).tolist() == [0.5 * 20, 0.5 * (20 + 90), 0.5 * (20 + 90 + 90)]
+    (run / "run_info.json").write_text(json.dumps({"git_commit": "abc"}))
+    with pytest.raises(ValueError, match="no 'planning' record"):
+        cumulative_planning_gflop(run)
+
+
+@pytest.mark.parametrize("experiment", ["halfcheetah_cem", "halfcheetah_icem-mpc_num_action_sequences-333"])
+def test_committed_cheetah_runs_record_their_planning_compute(experiment):
+    from mbrl_lib.experiments.report import cumulative_planning_gflop, seed_runs
+
+    runs = seed_runs(RESULTS, experiment)
+    if not runs:
+        pytest.skip(f"no committed {experiment} run")
+    for run in runs:
+        total = cumulative_planning_gflop(run)
+        assert np.all(np.diff(total) > 0), run  # every iteration plans

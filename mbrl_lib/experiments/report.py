@@ -260,6 +260,32 @@ def eval_standard_errors(run: str | Path) -> np.ndarray:
     return std / math.sqrt(n - 1) if n and n > 1 else np.full_like(std, float("nan"))
 
 
+def cumulative_planning_gflop(run: str | Path) -> np.ndarray:
+    """(n_iterations,) model GFLOP an MPC run's planner had spent by the end of each iteration.
+
+    Every planned step costs ``planning.model_gflop_per_decision`` of run_info.json (what
+    ``planning_cost`` counts: candidates x rollouts x horizon x FLOPs of one member step). Iteration
+    k plans its collection (k > 0; iteration 0 collects random steps) and its evaluation:
+
+        decisions_k = (env_steps_k - env_steps_{k-1}) [k > 0] + num_eval_trajectories * eval_ep_len_k
+
+    (``eval_ep_len`` is the mean length of the evaluation episodes). The running sum over k, times
+    the GFLOP per decision, is the planning compute behind the return the run logged at k.
+    """
+    run = Path(run)
+    info = json.loads((run / "run_info.json").read_text())
+    if "planning" not in info:
+        raise ValueError(f"{run}: run_info.json has no 'planning' record (not an MPC run, or one made "
+                         "before the planning cost was recorded)")
+    gflop = float(info["planning"]["model_gflop_per_decision"])
+    episodes = int(yaml.safe_load((run / "config.yaml").read_text())["num_eval_trajectories"])
+    rows = read_metrics(run / "metrics.csv")
+    steps = np.array([r["env_steps"] for r in rows], dtype=float)
+    collected = np.diff(steps, prepend=steps[:1])  # 0 at iteration 0: its data are random
+    evaluated = episodes * np.array([r["eval_ep_len"] for r in rows], dtype=float)
+    return gflop * np.cumsum(collected + evaluated)
+
+
 @dataclass(frozen=True)
 class FinalEvaluation:
     """The last iteration's evaluation of one finished run, with where and how it ran."""
