@@ -290,3 +290,32 @@ def test_run_info_records_the_code_version_of_the_start(tmp_path, monkeypatch):
     assert mbrl(["run", "obstacles_1_iter", "--out", str(out)] + sum((["--set", o] for o in TINY_MPC), [])) == 0
     info = json.loads((out / "run_info.json").read_text())
     assert info["git_commit"] == "at-start" and info["git_dirty"] is True
+
+
+def test_the_pets_diagnosis_changes_the_planner_only(tmp_path):
+    """Each one-iteration run of PETS_DIAGNOSIS plans from the same random data and the same
+    first model as the run it is compared with (same seed): its iteration-0 collection return and
+    model loss equal those of its parent config, and only what the planner does differs."""
+    from mbrl_lib.experiments.reproduce import PETS_DIAGNOSIS
+
+    assert len(PETS_DIAGNOSIS) == 3
+    # the search sizes of the experiments, not TINY_MPC's, decide how many sequences are planned
+    tiny_budget = [o for o in TINY_MPC if not o.startswith("mpc_num_action_sequences=")]
+    rows, costs = {}, {}
+    for exp in PETS_DIAGNOSIS:
+        for label, overrides in ((exp.config, ["num_iters=1", "num_eval_trajectories=3"]), (exp.label, exp.overrides)):
+            if label in rows:
+                continue
+            cfg = load_config(exp.config, list(overrides) + tiny_budget + ["mpc_horizon=2", "ep_len=10"], seed=1)
+            rows[label] = run_experiment(cfg, tmp_path / label)
+            costs[label] = json.loads((tmp_path / label / "run_info.json").read_text())["planning"]
+        parent, child = rows[exp.config], rows[exp.label]
+        assert len(child) == 1 and child[0]["eval_ep_len"] == 10
+        assert child[0]["train_return"] == parent[0]["train_return"], exp.label    # same random data
+        assert child[0]["dynamics_loss"] == parent[0]["dynamics_loss"], exp.label  # same first model
+        assert child[0]["eval_return"] != parent[0]["eval_return"], exp.label      # another planner
+    pets, means = costs["halfcheetah_pets"], costs["halfcheetah_pets-iter0-member_means"]
+    assert means["rollouts_per_candidate"] == pets["rollouts_per_candidate"] == 5   # 5 members' means, 5 particles
+    assert means["model_gflop_per_decision"] == pets["model_gflop_per_decision"]
+    assert costs["halfcheetah_pets-iter0-member_means-cem4_search"]["candidates_per_decision"] == 1000 * 4
+    assert costs["halfcheetah_cem-iter0-pets_search"]["candidates_per_decision"] == 200 * 4

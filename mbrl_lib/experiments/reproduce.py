@@ -10,7 +10,8 @@ Runs are sequential on purpose: two torch jobs side by side on a small machine s
 down far more than twice.
 
 ``--beyond`` takes the queue of :data:`BEYOND_ASSIGNMENTS` instead: the experiments of the book
-that go past the assignments (iCEM, MPPI, PETS-style planning on the cheetah; the hopper).
+that go past the assignments (iCEM, MPPI, PETS-style planning on the cheetah; the hopper; the
+one-iteration runs of :data:`PETS_DIAGNOSIS`).
 
 ``--engine ray`` sends the queue to a Ray cluster, one task per run (see
 :mod:`mbrl_lib.experiments.sweep`). ``--hours H`` is a budget for the whole queue: each run gets what is left of it and stops at
@@ -97,6 +98,23 @@ EXPERIMENTS: list[Experiment] = [
 # iCEM with N = 1350 3,998 (the CEM-4 budget) and with N = 333 995 (a quarter of it); MPPI
 # 1000 x 4 updates = 4,000. PETS-style: a 5-member Gaussian ensemble with TS-inf propagation,
 # 200 sequences x 5 particles x 4 iterations of CEM = the CEM-4 budget of model evaluations.
+# Why PETS-style planning is where it is at iteration 0 (same seed, so the same random data as
+# halfcheetah_cem's and halfcheetah_pets' seed 1): change one thing at a time on the way from
+# PETS to CEM-4, and evaluate after the first model only (3 episodes: the widest of these plans
+# 5 members x 1,000 sequences x 4 CEM iterations, 1.7x CEM-4's compute per decision).
+#   PETS -> members' means instead of sampled TS-inf particles (same 200 x 4 search, same model)
+#        -> CEM-4's search (1,000 sequences, 5 elites) on the same Gaussian model
+#   and CEM-4 with PETS's search (200 sequences, 20 elites) on CEM-4's deterministic model.
+_ITERATION_0 = ("num_iters=1", "num_eval_trajectories=3")
+_MEANS = ("propagation=expectation", "num_particles=1")
+PETS_DIAGNOSIS: list[Experiment] = [
+    Experiment("halfcheetah_pets-iter0-member_means", "halfcheetah_pets", _ITERATION_0 + _MEANS),
+    Experiment("halfcheetah_pets-iter0-member_means-cem4_search", "halfcheetah_pets",
+               _ITERATION_0 + _MEANS + ("mpc_num_action_sequences=1000", "cem_num_elites=5")),
+    Experiment("halfcheetah_cem-iter0-pets_search", "halfcheetah_cem",
+               _ITERATION_0 + ("mpc_num_action_sequences=200", "cem_num_elites=20")),
+]
+
 BEYOND_ASSIGNMENTS: list[Experiment] = [
     Experiment("halfcheetah_icem", "halfcheetah_icem"),
     _variant("halfcheetah_icem", "mpc_num_action_sequences", 333),
@@ -106,6 +124,7 @@ BEYOND_ASSIGNMENTS: list[Experiment] = [
     # same 25,000 environment steps.
     Experiment("hopper_cem", "hopper_cem"),
     Experiment("hopper_sac", "hopper_sac"),
+    *PETS_DIAGNOSIS,
 ]
 
 
