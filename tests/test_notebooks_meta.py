@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import json
 import re
 from pathlib import Path
@@ -101,3 +102,23 @@ def test_outputs_are_committed(nb):
     assert len(executed) == len(code), (
         f"{nb.name}: {len(code) - len(executed)} code cells have no stored output; run "
         "`make notebooks`")
+
+
+@pytest.mark.parametrize("nb", NOTEBOOKS, ids=lambda p: p.stem)
+def test_glued_text_renders_as_written(nb):
+    """myst-nb shows a {glue:text} value by reading its text/plain repr back as a Python literal
+    and does not parse Markdown in it: "1,200" would show as "(1, 200)" and `code` with its
+    backticks. Every glued value must be a plain scalar when read back, and free of backticks."""
+    for i, cell in enumerate(cells(nb)):
+        for out in cell.get("outputs", []):
+            text = out.get("data", {}).get("application/papermill.record/text/plain")
+            if text is None:
+                continue
+            name = out.get("metadata", {}).get("scrapbook", {}).get("name")
+            text = "".join(text) if isinstance(text, list) else text
+            try:
+                value = ast.literal_eval(text)
+            except (ValueError, SyntaxError):
+                value = text   # shown as it is
+            assert isinstance(value, str | int | float), f"{nb.name} cell {i}: glue {name!r} shows as {value!r}"
+            assert "`" not in str(value), f"{nb.name} cell {i}: glue {name!r} has backticks, shown literally"
