@@ -63,7 +63,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="extra overrides for every run (e.g. num_threads=1)")
     rep.add_argument("--hours", type=_hours, default=None, metavar="H",
                      help="time budget for the whole queue: each run stops at an iteration boundary "
-                          "(MPC: or after an iteration's data collection)")
+                          "(MPC: or after an iteration's data collection); a missing run whose "
+                          "other seeds took longer over iteration 0 than what is left is not started")
     rep.add_argument("--dry-run", action="store_true", help="print the commands and their state only")
     rep.add_argument("--beyond", action="store_true",
                      help="the experiments past the assignments (iCEM, MPPI, PETS) instead")

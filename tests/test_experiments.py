@@ -316,6 +316,9 @@ def test_the_pets_diagnosis_changes_the_planner_only(tmp_path):
         assert child[0]["eval_return"] != parent[0]["eval_return"], exp.label      # another planner
     pets, means = costs["halfcheetah_pets"], costs["halfcheetah_pets-iter0-member_means"]
     assert means["rollouts_per_candidate"] == pets["rollouts_per_candidate"] == 5   # 5 members' means, 5 particles
+    assert (means["propagation"], pets["propagation"]) == ("expectation", "tsinf")
+    assert means["model_head"] == pets["model_head"] == "gaussian"
+    assert costs["halfcheetah_cem-iter0-pets_search"]["propagation"] == "expectation"
     assert means["model_gflop_per_decision"] == pets["model_gflop_per_decision"]
     assert costs["halfcheetah_pets-iter0-member_means-cem4_search"]["candidates_per_decision"] == 1000 * 4
     assert costs["halfcheetah_cem-iter0-pets_search"]["candidates_per_decision"] == 200 * 4

@@ -347,6 +347,12 @@ def test_reproduce_exact_and_the_listing_says_what_is_left(tmp_path, capsys):
         f"# {n - 2} of {n} iterations left: about {(n - 2) * 600 / 3600:.1f} h at the pace of its last "
         "(Test CPU, 1 thread)")
     assert missing.startswith("[missing]") and missing.endswith("# seed1 took 2.0 h (Test CPU, 1 thread)")
+    # with 6 minutes of budget, seed 3 is not started: iteration 0 took the other seeds 10 minutes
+    assert mbrl(["reproduce", "--results", str(tmp_path), "--only", "obstacles_multi_iter", "--seeds", "3",
+                 "--hours", "0.1"]) == 0
+    err = capsys.readouterr().err
+    assert "not starting obstacles_multi_iter seed 3: its iteration 0 took 10.0 min" in err
+    assert "obstacles_multi_iter seed 3: missing" in err and not (tmp_path / "obstacles_multi_iter" / "seed3").exists()
     # seed 2 stopped inside iteration 2, after its collection (400 of its 600 s)
     seed2 = tmp_path / "obstacles_multi_iter" / "seed2"
     (seed2 / "checkpoints" / "000002-collected").mkdir(parents=True)

@@ -249,7 +249,8 @@ def run_mpc(cfg: ExperimentConfig, folder: RunFolder, device: torch.device,
 
 
 def planning_cost(cfg: ExperimentConfig, model: DynamicsModel, task) -> dict[str, Any]:
-    """What one planning decision costs: candidates, member rollouts, model FLOPs.
+    """What one planning decision costs: candidates, member rollouts, model FLOPs (with the
+    model head and the propagation that decide the rollouts, so run_info.json says both).
 
     A decision scores ``candidates`` sequences of ``horizon`` steps; each is imagined by every
     member (``propagation: expectation``) or by ``num_particles`` particles of one member each
@@ -265,6 +266,7 @@ def planning_cost(cfg: ExperimentConfig, model: DynamicsModel, task) -> dict[str
     flops_per_step = 2 * sum(a * b for a, b in zip(widths, widths[1:], strict=False))
     return {
         "planner": cfg.mpc_strategy, "candidates_per_decision": candidates,
+        "model_head": cfg.model_head, "propagation": cfg.propagation,
         "rollouts_per_candidate": rollouts, "horizon": cfg.mpc_horizon,
         "member_steps_per_decision": candidates * rollouts * cfg.mpc_horizon,
         "model_flops_per_member_step": flops_per_step,
