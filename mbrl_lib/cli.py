@@ -35,7 +35,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--no-progress", action="store_true", help="print one line per iteration instead of bars")
     run.add_argument("--hours", type=_hours, default=None, metavar="H",
                      help="time budget: stop at the last iteration boundary that fits (MPC: or after an "
-                          "iteration's data collection), resumable")
+                          "iteration's data collection), resumable; iteration 0 always runs, nothing "
+                          "being measured before it")
     run.add_argument("--discard-checkpoint-when-done", action="store_true",
                      help="remove the checkpoints once the last iteration is done (logs stay)")
 

@@ -7,7 +7,8 @@ Example (the smallest shipped experiment, a few minutes on 2 CPU cores):
 A run can be given a time budget (``hours``): it then stops at the last iteration boundary
 that fits (an MPC run also between an iteration's data collection and its training), with a
 complete checkpoint, and ``mbrl run --resume <folder>`` continues it, on this
-machine or on another one from a committed copy of the folder.
+machine or on another one from a committed copy of the folder. Iteration 0 always runs: the
+estimates come from finished iterations (``mbrl reproduce`` also asks another seed's).
 """
 
 from __future__ import annotations
