@@ -201,18 +201,6 @@ def reproduce(results: str | Path = "results", only: str | None = None, seeds=(1
             if left <= 0:
                 _left_over(queue[n:])
                 return 0
-            # A run's own budget cannot guard its iteration 0 (nothing is measured yet); another
-            # seed of the same experiment can.
-            if state == "missing" and (first := _first_iteration_seconds(spec)) is not None:
-                from mbrl_lib.experiments.budget import SAFETY
-
-                seconds, where = first
-                if seconds * SAFETY > left * 3600:
-                    print(f"reproduce: not starting {spec.label} seed {spec.seed}: its iteration 0 took "
-                          f"{seconds / 60:.1f} min on {where}, more than the {left * 60:.1f} min the time "
-                          f"budget leaves (with a margin of {SAFETY:g}x)", file=sys.stderr)
-                    _left_over(queue[n:])
-                    return 0
         try:
             outcome = run_spec(spec, left)
         except BaseException:
@@ -268,25 +256,6 @@ def _pace(spec: RunSpec, state: str) -> str:
     except (OSError, ValueError, KeyError, IndexError):
         return ""                                   # a listing never fails on an odd folder
     return ""
-
-
-def _first_iteration_seconds(spec: RunSpec) -> tuple[float, str] | None:
-    """How long iteration 0 took in another seed of the same experiment (the slowest, if several
-    did) and in which folder; None when no other seed has finished one."""
-    from mbrl_lib.experiments.report import seed_runs
-    from mbrl_lib.experiments.run_folder import read_metrics
-
-    measured = []
-    for other in seed_runs(spec.root, spec.label):
-        if other == spec.out:
-            continue
-        try:
-            rows = read_metrics(other / "metrics.csv")
-            if rows:
-                measured.append((float(rows[0]["iter_seconds"]), str(other)))
-        except (OSError, ValueError, KeyError):
-            continue                                  # an odd folder is no measurement
-    return max(measured) if measured else None
 
 
 def _cannot_run_here(cfg) -> str | None:

@@ -93,7 +93,9 @@ def load_spec_config(spec: RunSpec):
 
 
 def run_spec(spec: RunSpec, hours: float | None = None) -> Outcome:
-    """Start, resume or skip one run (in this process); what every engine runs per run."""
+    """Start, resume or skip one run (in this process); what every engine runs per run. With
+    ``hours``, a missing run that another seed says would not get through iteration 0 in time
+    is not started (state ``stopped``)."""
     from mbrl_lib.experiments.config import load_config
     from mbrl_lib.experiments.runner import run_experiment
 
@@ -101,6 +103,9 @@ def run_spec(spec: RunSpec, hours: float | None = None) -> Outcome:
     state = status(spec.out, cfg.num_iters)
     if state == "done":
         return Outcome(spec, "skipped")
+    if state == "missing" and hours is not None and (why := _first_iteration_too_long(spec, hours)):
+        print(f"not starting {spec.label} seed {spec.seed}: {why}", file=sys.stderr)
+        return Outcome(spec, "stopped")
     args = spec.resume_command() if state == "partial" else spec.command()
     args.append("--discard-checkpoint-when-done")
     if hours is not None:
@@ -113,6 +118,29 @@ def run_spec(spec: RunSpec, hours: float | None = None) -> Outcome:
     final = float(rows[-1]["eval_return"]) if rows else float("nan")
     done = status(spec.out, cfg.num_iters) == "done"
     return Outcome(spec, "finished" if done else "stopped", final, time.perf_counter() - started)
+
+
+def _first_iteration_too_long(spec: RunSpec, hours: float) -> str:
+    """Why a missing run should not start within ``hours``, or "": a run's own budget cannot
+    guard its iteration 0 (nothing is measured yet), but another seed of the same experiment
+    that took longer over it (the slowest such seed, with the budget's margin) can."""
+    from mbrl_lib.experiments.budget import SAFETY
+    from mbrl_lib.experiments.report import seed_runs
+    from mbrl_lib.experiments.run_folder import read_metrics
+
+    measured = []
+    for other in seed_runs(spec.root, spec.label):
+        try:
+            rows = read_metrics(other / "metrics.csv")
+            if other != spec.out and rows:
+                measured.append((float(rows[0]["iter_seconds"]), str(other)))
+        except (OSError, ValueError, KeyError):
+            continue                                  # an odd folder is no measurement
+    if not measured or max(measured)[0] * SAFETY <= hours * 3600:
+        return ""
+    seconds, where = max(measured)
+    return (f"its iteration 0 took {seconds / 60:.1f} min on {where}, more than the {hours * 60:.1f} min "
+            f"the time budget leaves (with a margin of {SAFETY:g}x)")
 
 
 def expand(config: str, seeds: Sequence[int], grid: Sequence[tuple[str, Sequence[str]]],
