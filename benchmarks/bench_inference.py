@@ -7,15 +7,19 @@ bench``). About two minutes at the defaults (one of them compiling and tuning th
 (ten episodes planned in one call), it times, interleaved in one process:
 
 * ``reference``: :func:`~mbrl_lib.models.inference.reference_next_states`, the plain formula;
-* ``fused``: :class:`~mbrl_lib.models.inference.FusedInference`, every trick on;
-* ``fused without X``: the same with one trick taken out (folded bias and padding, padding
-  alone, reused buffers, row chunks, row blocks for the thread load);
+* ``fused [bmm]`` and ``fused [onednn]``: :class:`~mbrl_lib.models.inference.FusedInference`
+  with each of its two CPU kernel choices, every trick on (the one
+  :func:`~mbrl_lib.hardware.cpu_gemm_backend` picks on this CPU is marked ``default``);
+* ``fused [K] without X``: the same with one trick taken out (bmm: folded bias and padding,
+  padding alone, reused buffers, row chunks, row blocks for the thread load; oneDNN: packed
+  weights, reused buffers, row chunks);
 * the mainstream alternatives, so that a hand-written trick has to beat them on this CPU:
   ``torch.compile`` of the reference (inductor's generated C++), ``torch.compile`` in
   ``max-autotune`` mode with inductor's freezing (pre-packed weights, its C++ GEMM template with
-  bias and ReLU fused, chosen per layer against MKL), oneDNN's fused linear + ReLU
-  per member (``torch.ops.mkldnn._linear_pointwise``), and the int8 path (fbgemm);
-* the machine's own fp32 GEMM rate (4096x256 @ 256x256), the limit the fused path is held to.
+  bias and ReLU fused, chosen per layer against MKL and oneDNN), and the int8 path (fbgemm);
+* the machine's own fp32 GEMM rate (4096x256 @ 256x256), the limit the fused path is held to:
+  the faster of ``torch.mm`` (MKL) and oneDNN's linear, because MKL runs AVX2 code on AMD CPUs
+  with AVX-512, where oneDNN's rate is the machine's.
 
 It prints medians, GFLOP/s, the share of the GEMM limit and, per trick, whether it measured
 faster here. bfloat16 is timed only where the CPU has native bf16 matmuls (AMX or
@@ -39,7 +43,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_models import interleaved, mlp_flops  # noqa: E402
 
 import mbrl_lib.models.inference as inference  # noqa: E402
-from mbrl_lib.hardware import cpu_features, cpu_model, native_bf16_matmul  # noqa: E402
+from mbrl_lib.hardware import cpu_features, cpu_gemm_backend, cpu_model, native_bf16_matmul  # noqa: E402
 from mbrl_lib.models import DynamicsModel  # noqa: E402
 from mbrl_lib.models.inference import FusedInference, reference_next_states  # noqa: E402
 
@@ -50,14 +54,19 @@ GAIN = 1.03          # a trick "pays" when the path without it is at least 3% sl
 class _Without(FusedInference):
     """FusedInference with some tricks taken out, for timing only (results stay equal)."""
 
-    def __init__(self, model: DynamicsModel, *, pad: bool = True, buffers: bool = True,
-                 blocks: bool = True, chunks: bool = True):
+    def __init__(self, model: DynamicsModel, backend: str, *, pad: bool = True, buffers: bool = True,
+                 blocks: bool = True, chunks: bool = True, packed: bool = True):
         super().__init__(model.ensemble, model.normalizer)
-        self.pad, self.buffers, self.blocks = pad, buffers, blocks
+        self.backend = backend
+        self.pad, self.buffers, self.blocks, self.packed = pad, buffers, blocks, packed
         self.chunk_rows = None if chunks else 0
 
     def weights(self):
-        with mock.patch.object(inference, "_pad16", inference._pad16 if self.pad else (lambda n: n)):
+        with ExitStack() as stack:
+            if not self.pad:
+                stack.enter_context(mock.patch.object(inference, "_pad16", lambda n: n))
+            if not self.packed:
+                stack.enter_context(mock.patch.object(inference, "_onednn_pack", lambda w: w))
             return super().weights()
 
     def _buffer(self, slot, shape, dtype, device):
@@ -91,27 +100,6 @@ def unfolded_forward(model: DynamicsModel) -> Callable[[torch.Tensor, torch.Tens
 def _call(fn: Callable[[torch.Tensor, torch.Tensor], object], obs: torch.Tensor,
           act: torch.Tensor) -> Callable[[], object]:
     return lambda: fn(obs, act)
-
-
-def onednn_forward(model: DynamicsModel) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
-    """oneDNN's fused linear + ReLU for the hidden layers, one member after another."""
-    net, nz = model.ensemble, model.normalizer
-    hidden = [[(lay.weight[m].t().contiguous(), lay.bias[m, 0].contiguous()) for lay in net.layers[:-1]]
-              for m in range(net.ensemble_size)]
-    out_w = net.layers[-1].weight.detach()[..., :OBS]
-    out_b = net.layers[-1].bias.detach()[..., :OBS]
-
-    @torch.no_grad()
-    def forward(obs, act):
-        x = torch.cat([nz.normalize_obs(obs), nz.normalize_act(act)], -1)
-        outs = []
-        for m, layers in enumerate(hidden):
-            h = x[m]
-            for w, b in layers:
-                h = torch.ops.mkldnn._linear_pointwise(h, w, b, "relu", [], "")
-            outs.append(torch.addmm(out_b[m], h, out_w[m]))
-        return obs + nz.unnormalize_delta(torch.stack(outs))
-    return forward
 
 
 class _LinearMembers(torch.nn.Module):
@@ -184,6 +172,10 @@ def main(argv: list[str] | None = None) -> int:
               "100x slower than fp32 here; the int16 ReLU trick is bf16-only and not timed)")
 
     a, b, c = torch.randn(4096, 256), torch.randn(256, 256), torch.empty(4096, 256)
+    default = cpu_gemm_backend()
+    backends = ["bmm", *(["onednn"] if torch.backends.mkldnn.is_available() else [])]
+    bt, zero = b.t().contiguous(), torch.zeros(256)
+    print(f"fast-path kernels on this CPU (hardware.cpu_gemm_backend): {default}")
     t0 = time.perf_counter()
     compiled = torch.compile(lambda o, u: reference_next_states(model.ensemble, model.normalizer, o, u))
     compiled(torch.randn(E, 8, OBS), torch.randn(E, 8, ACT))
@@ -200,17 +192,20 @@ def main(argv: list[str] | None = None) -> int:
         inner = 5 if rows == 1000 else 1
         for dt in dtypes:
             tag = "" if dt == torch.float32 else " bf16"
-            engines = {
-                "fused": _Without(model),
-                "fused without padding": _Without(model, pad=False),
-                "fused without reused buffers": _Without(model, buffers=False),
-                "fused without row chunks": _Without(model, chunks=False),
-            }
-            if torch.get_num_threads() > 1:
-                engines["fused without row blocks"] = _Without(model, blocks=False)
-            elif rows == 1000 and dt == torch.float32:
-                # row blocks only balance the threads: at one thread the split factor is 1 anyway
-                print("row blocks: not timed, they only matter with more than one thread")
+            engines = {}
+            for be in backends:
+                engines[f"fused [{be}]"] = _Without(model, be)
+                if be == "bmm":
+                    engines["fused [bmm] without padding"] = _Without(model, be, pad=False)
+                else:
+                    engines["fused [onednn] without packed weights"] = _Without(model, be, packed=False)
+                engines[f"fused [{be}] without reused buffers"] = _Without(model, be, buffers=False)
+                engines[f"fused [{be}] without row chunks"] = _Without(model, be, chunks=False)
+                if be == "bmm" and torch.get_num_threads() > 1:
+                    engines["fused [bmm] without row blocks"] = _Without(model, be, blocks=False)
+                elif be == "bmm" and rows == 1000 and dt == torch.float32:
+                    # row blocks only balance the threads: at one thread the split factor is 1 anyway
+                    print("row blocks: not timed, they only matter with more than one thread")
             for eng in engines.values():
                 eng.set_dtype(dt)
                 torch.testing.assert_close(eng(obs, act), reference_next_states(model.ensemble, model.normalizer, obs, act),
@@ -219,41 +214,52 @@ def main(argv: list[str] | None = None) -> int:
             variants: dict[str, tuple[Callable[[], object], int]] = {
                 f"{k}{tag}": (_call(eng, obs, act), inner) for k, eng in engines.items()}
             if dt == torch.float32:
-                variants["fused without folded bias and padding"] = (_call(unfolded_forward(model), obs, act), inner)
+                variants["fused [bmm] without folded bias and padding"] = (_call(unfolded_forward(model), obs, act), inner)
                 variants["reference"] = (_call(lambda o, u: reference_next_states(model.ensemble, model.normalizer, o, u),
                                                obs, act), inner)
                 variants["alternative: torch.compile(reference)"] = (_call(compiled, obs, act), inner)
-                variants["alternative: oneDNN linear+ReLU"] = (_call(onednn_forward(model), obs, act), inner)
                 torch.testing.assert_close(autotuned(obs, act), reference_next_states(model.ensemble, model.normalizer, obs, act),
                                            atol=1e-5, rtol=1e-5)
                 variants["alternative: compile(max-autotune, freezing)"] = (_call(autotuned, obs, act), inner)
                 int8 = FusedInference(model.ensemble, model.normalizer)
                 int8.set_dtype(torch.qint8)
                 variants["alternative: int8 (fbgemm, approximate)"] = (_call(int8, obs, act), inner)
-                variants["GEMM 4096x256x256"] = ((lambda: torch.mm(a, b, out=c)), 10)
+                variants["GEMM 4096x256x256 torch.mm"] = ((lambda: torch.mm(a, b, out=c)), 10)
+                if "onednn" in backends:
+                    variants["GEMM 4096x256x256 oneDNN"] = (
+                        (lambda: torch.ops.mkldnn._linear_pointwise(a, bt, zero, "none", [], "")), 10)
             med, _ = interleaved(variants, rounds=args.rounds)
-            gemm = gemm_flops / med["GEMM 4096x256x256"] / 1e9 if "GEMM 4096x256x256" in med else None
+            gemms = {k[len("GEMM 4096x256x256 "):]: gemm_flops / t / 1e9 for k, t in med.items() if k.startswith("GEMM")}
+            gemm = max(gemms.values()) if gemms else None
             print(f"\n{E} members x {rows} rows{tag} ({flops / 1e9:.2f} GFLOP per call; medians of {args.rounds} rounds)")
             if gemm:
-                print(f"  machine fp32 GEMM limit: {gemm:.1f} GFLOP/s")
+                print(f"  machine fp32 GEMM limit: {gemm:.1f} GFLOP/s (the faster of "
+                      + ", ".join(f"{k} {v:.1f}" for k, v in gemms.items()) + ")")
             for name, t in med.items():
                 if name.startswith("GEMM"):
                     continue
                 rate = flops / t / 1e9
                 share = f"{100 * rate / gemm:5.1f}% of GEMM" if gemm else ""
-                print(f"  {name:42s} {1e3 * t:8.2f} ms  {rate:6.1f} GFLOP/s  {share}")
-            fused = med[f"fused{tag}"]
+                mark = "  (default here)" if name == f"fused [{default}]{tag}" else ""
+                print(f"  {name:42s} {1e3 * t:8.2f} ms  {rate:6.1f} GFLOP/s  {share}{mark}")
+            fused = med[f"fused [{default}]{tag}"]
             for name, t in med.items():
-                if name.startswith("fused without"):
-                    verdict = "pays" if t >= GAIN * fused else "no gain measured here"
-                    print(f"  {name[len('fused without '):]:42s} x{t / fused:5.2f} without it: {verdict}")
+                if " without " in name and name.startswith("fused ["):
+                    base = med[name.split(" without ")[0] + tag]
+                    verdict = "pays" if t >= GAIN * base else "no gain measured here"
+                    print(f"  {name[len('fused '):]:42s} x{t / base:5.2f} without it: {verdict}")
+            if len(backends) > 1:
+                other = next(be for be in backends if be != default)
+                t_other = med[f"fused [{other}]{tag}"]
+                verdict = "the default is right here" if t_other >= fused else "the other kernels are FASTER here"
+                print(f"  kernels: [{other}] x{t_other / fused:5.2f} the default [{default}]'s time: {verdict}")
             if "reference" in med:
-                print(f"  fused against reference: x{med['reference'] / fused:.2f}")
+                print(f"  fused [{default}] against reference: x{med['reference'] / fused:.2f}")
                 ok &= med["reference"] >= fused
             for name, t in med.items():
                 if name.startswith("alternative"):
                     verdict = "faster than fused" if t * GAIN <= fused else "not faster than fused"
-                    print(f"  {name[len('alternative: '):]:42s} x{t / fused:5.2f} the fused time: {verdict}")
+                    print(f"  {name[len('alternative: '):]:42s} x{t / fused:5.2f} the fused [{default}] time: {verdict}")
     print("\nfused no slower than the reference at every size:", "met" if ok else "MISSED")
     return 0
 

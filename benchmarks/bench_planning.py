@@ -12,8 +12,12 @@ What it measures (2 torch threads, set explicitly), as medians over interleaved 
   (written below: a Python loop over members, each a separate ``nn.Sequential``, numpy
   arrays converted to torch and back at every step, the reward in numpy per step, one
   episode at a time);
-* the machine's fp32 and bf16 matmul throughput in the same run, and the GFLOP/s that the
-  model forwards reach (alone, and inside a planning step) as a fraction of it.
+* fp32 planning also with the other CPU kernels than the ones this CPU gets by default
+  (:func:`mbrl_lib.hardware.cpu_gemm_backend`: oneDNN on AMD CPUs with AVX-512, bmm/MKL
+  elsewhere), so that every machine shows whether its default is right;
+* the machine's fp32 and bf16 matmul throughput in the same run (fp32: the faster of MKL's
+  ``torch.mm`` and oneDNN's linear, since MKL runs AVX2 code on AMD CPUs with AVX-512), and the
+  GFLOP/s that the model forwards reach (alone, and inside a planning step) as a fraction of it.
 
 Measurements wait until no other process is runnable (the 2 cores are shared); the load
 seen at every timed call is reported. Run: ``.venv/bin/python benchmarks/bench_planning.py``
@@ -43,7 +47,7 @@ from torch import nn  # noqa: E402
 torch.set_num_threads(THREADS)
 
 from mbrl_lib.envs import get_task  # noqa: E402
-from mbrl_lib.hardware import cpu_features, cpu_model, native_bf16_matmul  # noqa: E402
+from mbrl_lib.hardware import cpu_features, cpu_gemm_backend, cpu_model, native_bf16_matmul  # noqa: E402
 from mbrl_lib.models import DynamicsModel  # noqa: E402
 from mbrl_lib.planning import CEM, MPCPolicy, RandomShooting, imagine_returns  # noqa: E402
 
@@ -124,12 +128,18 @@ def median_time(fn: Callable[[], object], repeats: int) -> float:
     return statistics.median(times)
 
 
-def matmul_gflops(dtype: torch.dtype, m: int, k: int, n: int, repeats: int) -> float:
+def matmul_gflops(dtype: torch.dtype, m: int, k: int, n: int, repeats: int, onednn: bool = False) -> float:
+    """GFLOP/s of an (m, k) @ (k, n) matmul: ``torch.mm``, or oneDNN's linear if ``onednn``."""
     a = torch.randn(m, k).to(dtype)
     b = torch.randn(k, n).to(dtype)
     out = torch.empty(m, n, dtype=dtype)
-    torch.mm(a, b, out=out)
-    t = median_time(lambda: torch.mm(a, b, out=out), repeats)
+    if onednn:
+        bt, zero = b.t().contiguous(), torch.zeros(n, dtype=dtype)
+        fn = lambda: torch.ops.mkldnn._linear_pointwise(a, bt, zero, "none", [], "")  # noqa: E731
+    else:
+        fn = lambda: torch.mm(a, b, out=out)  # noqa: E731
+    fn()
+    t = median_time(fn, repeats)
     return 2.0 * m * k * n / t / 1e9
 
 
@@ -265,6 +275,11 @@ def main(argv: list[str] | None = None) -> int:
     target_speedup = 3.0 if "amx_bf16" in cpu_features() else 1.5
     dtypes = {"fp32": torch.float32, "int8": torch.qint8, **({"bf16": torch.bfloat16} if bf16 else {})}
     impls = [f"ours {d}" for d in dtypes]
+    default_kernels = cpu_gemm_backend()
+    other_kernels = {"bmm": "onednn", "onednn": "bmm"}[default_kernels]
+    if other_kernels == "onednn" and not torch.backends.mkldnn.is_available():
+        other_kernels = None
+    other_impl = f"ours fp32 [{other_kernels}]" if other_kernels else None
     print(f"python {platform.python_version()}, torch {torch.__version__}, numpy {np.__version__}, "
           f"torch threads {torch.get_num_threads()} (set explicitly), "
           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset (libgomp default)')}")
@@ -273,6 +288,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{CEM_ELITES} elites; reward {ENV_ID}")
     load0 = os.getloadavg()
     print(f"load average at start: {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}")
+    print(f"fp32 kernels by default here (hardware.cpu_gemm_backend): {default_kernels}"
+          + (f"; also timed: {other_kernels}" if other_kernels else ""))
 
     task = get_task(ENV_ID)
     model = make_model()
@@ -303,6 +320,19 @@ def main(argv: list[str] | None = None) -> int:
                                   task.act_low, task.act_high, seed=0)
                 policy = MPCPolicy(model, task, planner, inference_dtype=inf_dtype, seed=0)
                 variants[(pname, P, impl)] = lambda policy=policy, obs=obs: policy(obs)
+            if other_impl:
+                planner = (RandomShooting(NUM_SEQUENCES, HORIZON, task.act_low, task.act_high, seed=0) if pname == "RS"
+                           else CEM(NUM_SEQUENCES, HORIZON, CEM_ITERS, CEM_ELITES, CEM_ALPHA,
+                                    task.act_low, task.act_high, seed=0))
+                policy = MPCPolicy(model, task, planner, seed=0)
+
+                def with_other_kernels(policy=policy, obs=obs):
+                    model.inference_backend = other_kernels
+                    try:
+                        return policy(obs)
+                    finally:
+                        model.inference_backend = default_kernels
+                variants[(pname, P, other_impl)] = with_other_kernels
             base = StraightforwardMPC(model, cem_iters=0 if pname == "RS" else CEM_ITERS, seed=0)
             variants[(pname, P, "straightforward")] = lambda base=base, obs=obs: base(obs)
         # the model forward alone, at the planning shape (E, P*K, .)
@@ -324,9 +354,11 @@ def main(argv: list[str] | None = None) -> int:
         for d, dt in dtypes.items():
             variants[("forward", P, d)] = lambda fwd=fwd, dt=dt: fwd(dt)
 
-    mm_shapes = {"fp32 4096x256x256": (torch.float32, 4096, 256, 256),
-                 **({"bf16 4096x256x256": (torch.bfloat16, 4096, 256, 256)} if bf16 else {}),
-                 "fp32 2048^3": (torch.float32, 2048, 2048, 2048)}
+    mm_shapes = {"fp32 4096x256x256": (torch.float32, 4096, 256, 256, False),
+                 **({"fp32 4096x256x256 oneDNN": (torch.float32, 4096, 256, 256, True)}
+                    if torch.backends.mkldnn.is_available() else {}),
+                 **({"bf16 4096x256x256": (torch.bfloat16, 4096, 256, 256, False)} if bf16 else {}),
+                 "fp32 2048^3": (torch.float32, 2048, 2048, 2048, False)}
 
     for fn in variants.values():  # warm-up (allocator, weight caches, first-call costs)
         fn()
@@ -339,9 +371,9 @@ def main(argv: list[str] | None = None) -> int:
     for r in range(repeats):
         # rotate the order each round: variants interleaved, none always first
         order = keys[r % len(keys):] + keys[: r % len(keys)]
-        for name, (dt, m, k, n) in mm_shapes.items():
+        for name, (dt, m, k, n, onednn) in mm_shapes.items():
             quiet()
-            mm[name].append(matmul_gflops(dt, m, k, n, repeats=5 if m < 2048 else 3))
+            mm[name].append(matmul_gflops(dt, m, k, n, repeats=5 if m < 2048 else 3, onednn=onednn))
         for key in order:
             quiet()
             t0 = time.perf_counter()
@@ -354,7 +386,7 @@ def main(argv: list[str] | None = None) -> int:
     med = {k: statistics.median(v) for k, v in times.items()}
     fastest = {k: min(v) for k, v in times.items()}
     mm_med = {k: statistics.median(v) for k, v in mm.items()}
-    fp32_peak = max(mm_med["fp32 4096x256x256"], mm_med["fp32 2048^3"])
+    fp32_peak = max(v for k, v in mm_med.items() if k.startswith("fp32"))
     bf16_peak = mm_med.get("bf16 4096x256x256")
     print("\nmatmul throughput (median GFLOP/s): " + ", ".join(f"{k}: {v:.0f}" for k, v in mm_med.items()))
 
@@ -368,7 +400,7 @@ def main(argv: list[str] | None = None) -> int:
             iters = 1 if pname == "RS" else CEM_ITERS
             transitions = ENSEMBLE * NUM_SEQUENCES * HORIZON * iters * P
             base_t = med[(pname, P, "straightforward")]
-            for impl in ("straightforward", *impls):
+            for impl in ("straightforward", *impls, *([other_impl] if other_impl else [])):
                 t = med[(pname, P, impl)]
                 gf = transitions * flops_row / t / 1e9
                 t_min = fastest[(pname, P, impl)]
@@ -405,6 +437,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  P={P:>2} fp32 model forwards: {gf_fwd / fp32_peak:.0%} of fp32 matmul throughput alone, "
               f"{gf_step / fp32_peak:.0%} over a whole RS planning step (target {TARGET_FRACTION:.0%}): {ok}")
         print(f"         share of the RS step spent in model forwards: {HORIZON * t_fwd / t_rs:.0%}")
+    if other_impl:
+        print(f"\nfp32 kernels, the default [{default_kernels}] against [{other_kernels}] (time ratio, > 1: the default is faster):")
+        for P in args.episodes:
+            for pname in ("RS", "CEM4"):
+                r = med[(pname, P, other_impl)] / med[(pname, P, "ours fp32")]
+                print(f"  {pname:4} P={P:>2}: x{r:.2f}" + ("" if r >= 1 else "  (the default is SLOWER here)"))
     fastest_dtype = min(dtypes, key=lambda d: sum(med[(p, P, f"ours {d}")] for p in ("RS", "CEM4") for P in args.episodes))
     print(f"\nplanning_dtype auto would pick here: {fastest_dtype} (fastest summed over the rows above; "
           "a run times its own model calls at start-up)")

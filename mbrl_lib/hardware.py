@@ -11,6 +11,7 @@ run records and benchmarks store those beside the name.
 
 from __future__ import annotations
 
+import os
 import platform
 from functools import lru_cache
 from pathlib import Path
@@ -44,6 +45,46 @@ def cpu_features() -> list[str]:
     return []
 
 
+def cpu_vendor() -> str:
+    """The CPU's vendor string (``GenuineIntel``, ``AuthenticAMD``; empty where unknown)."""
+    for line in _cpuinfo().splitlines():
+        if line.startswith("vendor_id"):
+            return line.split(":", 1)[1].strip()
+    return ""
+
+
+CPU_GEMM_ENV = "MBRL_CPU_GEMM"
+"""Environment variable that overrides :func:`cpu_gemm_backend`: ``bmm`` or ``onednn``."""
+
+
+def cpu_gemm_backend() -> str:
+    """Which kernels the fast inference path multiplies with on this CPU: ``bmm`` or ``onednn``.
+
+    ``bmm``: one ``torch.bmm`` per layer over all members, which runs on MKL for float32.
+    ``onednn``: per member, oneDNN's linear with bias and activation fused and the weights
+    packed ahead (``torch.ops.mkldnn._linear_pointwise``). MKL picks its kernels by CPU vendor and
+    runs its AVX2 code on AMD processors even where they have AVX-512, while oneDNN picks by the
+    instruction-set flags. On an AMD EPYC with AVX-512 and AVX512-BF16 (family 26, 2026-12-24,
+    one thread) a 4096x256 by 256x256 fp32 matmul ran at 118 GFLOP/s in MKL and 268 in oneDNN,
+    and the 3-member cheetah forward 2.6-2.9x faster through oneDNN; on an AVX2-only EPYC
+    oneDNN's unpacked linear was 1.1-1.2x *slower* than ``bmm``. So: ``onednn`` on AMD CPUs with
+    AVX-512, ``bmm`` everywhere else (Intel's MKL uses its AVX-512 and AMX kernels; not
+    measured against oneDNN here). A fixed rule rather than a timing at start-up, so that the
+    same seed plans the same actions in every run on one machine. ``MBRL_CPU_GEMM=bmm`` or
+    ``=onednn`` overrides it (benchmarks time both).
+    """
+    forced = os.environ.get(CPU_GEMM_ENV, "").strip().lower()
+    if forced:
+        if forced not in ("bmm", "onednn"):
+            raise ValueError(f"{CPU_GEMM_ENV} must be 'bmm' or 'onednn', got {forced!r}")
+        return forced
+    import torch
+
+    if not torch.backends.mkldnn.is_available():
+        return "bmm"
+    return "onednn" if cpu_vendor() == "AuthenticAMD" and "avx512f" in cpu_features() else "bmm"
+
+
 def native_bf16_matmul(device: str = "cpu") -> bool:
     """Whether bfloat16 matmuls run in hardware here (AMX or AVX512-BF16 on a CPU).
 
@@ -57,4 +98,5 @@ def native_bf16_matmul(device: str = "cpu") -> bool:
     return "amx_bf16" in feats or "avx512_bf16" in feats
 
 
-__all__ = ["MATMUL_FLAGS", "cpu_model", "cpu_features", "native_bf16_matmul"]
+__all__ = ["CPU_GEMM_ENV", "MATMUL_FLAGS", "cpu_gemm_backend", "cpu_model", "cpu_features", "cpu_vendor",
+           "native_bf16_matmul"]

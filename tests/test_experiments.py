@@ -190,7 +190,8 @@ def test_int8_and_auto_planning_run_and_record_their_dtype(tmp_path, monkeypatch
     monkeypatch.setattr(mpc_loop, "native_bf16_matmul", lambda device="cpu": False)
     rows = run_experiment(tiny(extra=["planning_dtype=int8"]), tmp_path / "int8")
     assert np.isfinite(rows[0]["eval_return"])
-    assert json.loads((tmp_path / "int8" / "run_info.json").read_text())["planning"]["dtype"] == "int8"
+    int8_planning = json.loads((tmp_path / "int8" / "run_info.json").read_text())["planning"]
+    assert (int8_planning["dtype"], int8_planning["cpu_gemm"]) == ("int8", "int8")
     run_experiment(tiny(extra=["planning_dtype=auto"]), tmp_path / "auto")
     planning = json.loads((tmp_path / "auto" / "run_info.json").read_text())["planning"]
     timings = planning["dtype_ms_per_model_call"]
@@ -201,6 +202,10 @@ def test_int8_and_auto_planning_run_and_record_their_dtype(tmp_path, monkeypatch
 
     info = json.loads((tmp_path / "auto" / "run_info.json").read_text())
     assert [s["planning_dtype"] for s in info["segments"]] == [planning["dtype"]]
+    # the float32 kernels this CPU was given (oneDNN on AMD with AVX-512, else bmm)
+    from mbrl_lib.hardware import cpu_gemm_backend
+
+    assert info["segments"][0]["cpu_gemm"] == ("int8" if planning["dtype"] == "int8" else cpu_gemm_backend())
     other = "float32" if planning["dtype"] == "int8" else "int8"
     info["segments"].append({**info["segments"][0], "planning_dtype": other})
     (tmp_path / "auto" / "run_info.json").write_text(json.dumps(info))

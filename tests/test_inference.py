@@ -2,7 +2,9 @@
 
 Every trick of the fast path (folded biases, padding, reused buffers, row chunks, row blocks
 for the thread load, the bf16 int16 ReLU) is exercised here and must give the reference's
-numbers: within 1e-5 in float32, within 5e-2 with bfloat16 weights.
+numbers: within 1e-5 in float32, within 5e-2 with bfloat16 weights. Both CPU kernel choices
+(``bmm``, and oneDNN's packed linear where torch has oneDNN) are held to the same tolerances,
+whichever of them this machine's default is.
 """
 
 from __future__ import annotations
@@ -17,6 +19,14 @@ from mbrl_lib.models.inference import INFERENCE_DTYPES, FusedInference, referenc
 OBS, ACT, E = 5, 3, 3
 TOL = {torch.float32: 1e-5, torch.bfloat16: 5e-2}
 CLOSE_DTYPES = (torch.float32, torch.bfloat16)      # int8 is checked on its own, below
+BACKENDS = ["bmm", *(["onednn"] if torch.backends.mkldnn.is_available() else [])]
+
+
+def engine(m: DynamicsModel, dtype: torch.dtype = torch.float32, backend: str = "bmm") -> FusedInference:
+    fused = FusedInference(m.ensemble, m.normalizer)
+    fused.set_dtype(dtype)
+    fused.backend = backend
+    return fused
 
 
 def model(gaussian: bool = False, activation: str = "relu", hidden=(20, 13), seed: int = 0,
@@ -41,29 +51,30 @@ def inputs(n: int, seed: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
     return 2 * torch.randn(E, n, OBS, generator=g), torch.rand(E, n, ACT, generator=g) * 2 - 1
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("dtype", CLOSE_DTYPES)
 @pytest.mark.parametrize("activation", ["relu", "tanh", "silu", "elu"])
 @pytest.mark.parametrize("gaussian", [False, True])
-def test_fused_equals_reference(dtype, activation, gaussian):
+def test_fused_equals_reference(dtype, activation, gaussian, backend):
     m = model(gaussian, activation)
     obs, act = inputs(40)
     noise = torch.randn(E, 40, OBS, generator=torch.Generator().manual_seed(2)) if gaussian else None
     ref = reference_next_states(m.ensemble, m.normalizer, obs, act, noise)
-    fused = FusedInference(m.ensemble, m.normalizer)
-    fused.set_dtype(dtype)
+    fused = engine(m, dtype, backend)
     out = fused(obs, act, noise)
+    assert fused.kernels() == (backend if dtype == torch.float32 else "bmm")   # oneDNN's are float32 only
     assert out.dtype == torch.float32 and out.shape == (E, 40, OBS)
     torch.testing.assert_close(out, ref, atol=TOL[dtype], rtol=TOL[dtype])
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("dtype", CLOSE_DTYPES)
-def test_row_chunks_and_thread_blocks_give_the_reference(dtype):
+def test_row_chunks_and_thread_blocks_give_the_reference(dtype, backend):
     m = model(gaussian=True)
     obs, act = inputs(96)
     noise = torch.randn(E, 96, OBS, generator=torch.Generator().manual_seed(3))
     ref = reference_next_states(m.ensemble, m.normalizer, obs, act, noise)
-    fused = FusedInference(m.ensemble, m.normalizer)
-    fused.set_dtype(dtype)
+    fused = engine(m, dtype, backend)
     threads = torch.get_num_threads()
     try:
         for n_threads in (1, 2):              # 2 threads: 3 members cut into 2 row blocks each
@@ -76,9 +87,10 @@ def test_row_chunks_and_thread_blocks_give_the_reference(dtype):
         torch.set_num_threads(threads)
 
 
-def test_reused_buffers_never_leak_into_results():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_reused_buffers_never_leak_into_results(backend):
     m = model()
-    fused = FusedInference(m.ensemble, m.normalizer)
+    fused = engine(m, backend=backend)
     big, small = inputs(64), inputs(7, seed=5)
     first = fused(*big)
     keep = first.clone()
@@ -90,8 +102,10 @@ def test_reused_buffers_never_leak_into_results():
     assert torch.equal(fused(*big), keep)                      # rebuilt weights: the same numbers
 
 
-def test_prepared_weights_follow_training_and_normalizer_changes():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_prepared_weights_follow_training_and_normalizer_changes(backend):
     m = model()
+    m.inference_backend = backend
     obs, act = inputs(30)
     before = m.predict_members(obs, act)
     d = {"obs": np.random.default_rng(0).normal(size=(200, OBS)),
@@ -112,8 +126,9 @@ def test_prepared_weights_follow_training_and_normalizer_changes():
                                reference_next_states(m.ensemble, m.normalizer, obs, act), atol=1e-5, rtol=1e-5)
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("dtype", INFERENCE_DTYPES)
-def test_constant_component_is_exact_in_both_paths(dtype):
+def test_constant_component_is_exact_in_both_paths(dtype, backend):
     m = model(gaussian=True, constant_component=True)
     obs, act = inputs(40)
     noise = torch.randn(E, 40, OBS, generator=torch.Generator().manual_seed(4))
@@ -121,22 +136,21 @@ def test_constant_component_is_exact_in_both_paths(dtype):
         if path == "reference":
             out = reference_next_states(m.ensemble, m.normalizer, obs, act, noise)
         else:
-            fused = FusedInference(m.ensemble, m.normalizer)
-            fused.set_dtype(dtype)
-            out = fused(obs, act, noise)
+            out = engine(m, dtype, backend)(obs, act, noise)
         torch.testing.assert_close(out[..., 1], obs[..., 1] + 0.25, rtol=0, atol=1e-6)
 
 
-def test_fp32_fast_path_is_deterministic_and_model_uses_it():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_fp32_fast_path_is_deterministic_and_model_uses_it(backend):
     m = model(gaussian=True)
+    m.inference_backend = backend
     obs, act = inputs(500)
     g = lambda: torch.Generator().manual_seed(9)  # noqa: E731
     a = m.predict_members(obs, act, sample=True, generator=g())
     b = m.predict_members(obs, act, sample=True, generator=g())
     assert torch.equal(a, b)
     noise = torch.randn(obs.shape, generator=g())              # what predict_members draws
-    fused = FusedInference(m.ensemble, m.normalizer)
-    assert torch.equal(fused(obs, act, noise), a)
+    assert torch.equal(engine(m, backend=backend)(obs, act, noise), a)
 
 
 def test_bad_arguments_name_the_problem():
@@ -147,6 +161,30 @@ def test_bad_arguments_name_the_problem():
         reference_next_states(m.ensemble, m.normalizer, *inputs(4), noise=torch.zeros(E, 4, OBS))
     with pytest.raises(ValueError, match="inference_chunk_rows"):
         m.inference_chunk_rows = -1
+    with pytest.raises(ValueError, match="inference_backend must be 'bmm' or 'onednn'"):
+        m.inference_backend = "mkl"
+
+
+def test_the_cpu_gemm_rule_and_its_override(monkeypatch):
+    # oneDNN where MKL would run AVX2 code on an AVX-512 CPU (AMD), bmm everywhere else
+    import mbrl_lib.hardware as hw
+
+    def cpu(vendor: str, flags: str) -> None:
+        monkeypatch.setattr(hw, "_cpuinfo", lambda: f"vendor_id\t: {vendor}\nflags\t\t: fpu {flags}\n")
+
+    monkeypatch.delenv(hw.CPU_GEMM_ENV, raising=False)
+    onednn = "onednn" if torch.backends.mkldnn.is_available() else "bmm"
+    cpu("AuthenticAMD", "avx2 avx512f avx512_bf16")
+    assert hw.cpu_vendor() == "AuthenticAMD" and hw.cpu_gemm_backend() == onednn
+    cpu("AuthenticAMD", "avx2")
+    assert hw.cpu_gemm_backend() == "bmm"
+    cpu("GenuineIntel", "avx2 avx512f amx_bf16")
+    assert hw.cpu_gemm_backend() == "bmm"
+    monkeypatch.setenv(hw.CPU_GEMM_ENV, "onednn")
+    assert hw.cpu_gemm_backend() == "onednn"
+    monkeypatch.setenv(hw.CPU_GEMM_ENV, "mkl")
+    with pytest.raises(ValueError, match="MBRL_CPU_GEMM must be 'bmm' or 'onednn', got 'mkl'"):
+        FusedInference(model().ensemble, model().normalizer)     # when the model is built, before any work
 
 
 @pytest.mark.parametrize("activation", ["relu", "tanh"])

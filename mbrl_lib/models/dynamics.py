@@ -239,6 +239,21 @@ class DynamicsModel(nn.Module):
             raise ValueError(f"inference_chunk_rows must be None or an int >= 0, got {rows!r}")
         self._engine.chunk_rows = rows
 
+    @property
+    def inference_backend(self) -> str:
+        """The CPU kernels of float32 predictions, ``"bmm"`` or ``"onednn"``:
+        :func:`~mbrl_lib.hardware.cpu_gemm_backend` picks them per CPU (``MBRL_CPU_GEMM``
+        overrides); both compute the same function, tested equal to the reference."""
+        return self._engine.backend
+
+    @inference_backend.setter
+    def inference_backend(self, backend: str) -> None:
+        if backend not in ("bmm", "onednn"):
+            raise ValueError(f"inference_backend must be 'bmm' or 'onednn', got {backend!r}")
+        if backend == "onednn" and not torch.backends.mkldnn.is_available():
+            raise ValueError("inference_backend 'onednn' needs a torch built with oneDNN (mkldnn)")
+        self._engine.backend = backend
+
     def set_inference_dtype(self, dtype: torch.dtype) -> None:
         """Choose the matmul dtype of :meth:`predict` / :meth:`predict_members`.
 

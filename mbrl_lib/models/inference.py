@@ -30,13 +30,22 @@ implementations of the same function live in this module, and the tests hold the
   - **row chunks** of about 16 MB of activations per pass through all layers for large
     batches, so that their activations stay in cache (one 256x256 layer alone, one thread,
     AMD EPYC AVX2: 62 GFLOP/s at 10,000 rows per member against 90 at 1,000). Measured in the
-    whole forward, quiet, 2 threads, the same CPU: x1.00 / x1.02 without them at 1,000 /
-    10,000 rows, **no gain**: they stay only until the AVX-512 and AMX machines have been
-    measured the same way;
+    whole forward at 10,000 rows per member, 2 threads, quiet: x1.02 without them on the AVX2
+    EPYC, x1.04 on the AVX-512 EPYC (bmm kernels) and, one thread, x1.46 there with the
+    oneDNN kernels below;
   - **rows cut into blocks for an even thread load** (:func:`~mbrl_lib.models.ensemble.split_factor`:
     3 members on 2 threads would leave one thread idle a third of the time);
   - **bfloat16 ReLU on the int16 view** of the same bits (negative bf16 numbers are exactly
     the negative int16s): about 4x faster on CPU than torch's bf16 ``relu_``;
+  - **oneDNN kernels on AMD CPUs with AVX-512** (:func:`~mbrl_lib.hardware.cpu_gemm_backend`):
+    per member ``torch.ops.mkldnn._linear_pointwise`` (x @ W^T + b, activation fused) on
+    weights packed ahead by oneDNN, instead of the bmm path above. MKL, behind ``torch.bmm`` in
+    float32, runs its AVX2 code on AMD processors; oneDNN uses their AVX-512. On the 2-core
+    AMD EPYC with AVX-512 and AVX512-BF16 (one thread, 2026-12-24): 2.20 against 4.86 ms at
+    3 x 1,000 rows (2.2x), 22.5 against 54.2 ms at 3 x 10,000 (2.4x), 83-84% of that
+    core's oneDNN GEMM rate. float32 only: bf16 bmm already runs on oneDNN, and per-member
+    oneDNN calls were no faster in bf16 (0.89-0.99x). On the AVX2-only EPYC the unpacked oneDNN linear was 1.1-1.2x
+    slower than bmm, so elsewhere the bmm path stays;
   - **int8 hidden layers** (``torch.qint8``, CPU only): int8 weights, activations quantized
     to int8 at every call (fbgemm's dynamic quantization). On the 2-core AVX2 AMD EPYC,
     quiet, 2 threads: 3.38 against 3.62 ms for the fp32 fused forward at 3 x 1,000 rows
@@ -66,10 +75,13 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from mbrl_lib.hardware import cpu_gemm_backend
 from mbrl_lib.models.ensemble import ACTIVATIONS, EnsembleMLP, bound_logvar, split_factor
 from mbrl_lib.models.normalizer import Normalizer
 
 INFERENCE_DTYPES = (torch.float32, torch.bfloat16, torch.qint8)
+ONEDNN_ACTIVATIONS = {"relu": "relu", "tanh": "tanh", "silu": "swish", "swish": "swish"}
+"""The activations oneDNN fuses into its linear (others run in place after it)."""
 """The matmul dtypes of :class:`FusedInference` (the state addition is always float32).
 ``torch.qint8``: int8 weights with dynamic int8 activations in the hidden layers, see
 :meth:`FusedInference._block_int8`."""
@@ -78,6 +90,14 @@ INFERENCE_DTYPES = (torch.float32, torch.bfloat16, torch.qint8)
 def _pad16(n: int) -> int:
     """n rounded up to a multiple of 16 (64 bytes of float32: one AVX-512 register)."""
     return -(-n // 16) * 16
+
+
+def _onednn_pack(w: Tensor) -> Tensor:
+    """An (out, in) weight in oneDNN's packed layout for ``_linear_pointwise``. The row hint
+    is one episode's decision (1,000 rows per member): packed for it, the 3-member cheetah
+    forward ran 1.3x (1,000 rows) and 1.6x (10,000) faster than on the plain weight (AVX-512
+    EPYC, one thread)."""
+    return torch.ops.mkldnn._reorder_linear_weight(w, 1000)
 
 
 @torch.no_grad()
@@ -129,6 +149,9 @@ class FusedInference:
 
     Attributes:
         dtype: matmul dtype, one of :data:`INFERENCE_DTYPES`.
+        backend: the CPU kernels of float32, ``"bmm"`` or ``"onednn"``
+            (:func:`~mbrl_lib.hardware.cpu_gemm_backend` picks it per CPU; bfloat16 and other
+            devices always use ``bmm``, see :meth:`kernels`).
         chunk_rows: rows per member per pass through all layers on CPU; None = automatic
             (about 16 MB of activations of the widest layer), 0 = everything in one pass.
     """
@@ -137,11 +160,12 @@ class FusedInference:
         self.ensemble, self.normalizer = ensemble, normalizer
         self.dtype: torch.dtype = torch.float32
         self.chunk_rows: int | None = None
+        self.backend: str = cpu_gemm_backend()          # raises on a bad MBRL_CPU_GEMM, at build time
         self._act_inplace = ACTIVATIONS[ensemble.activation][1]
         self._version = 0
-        # dtype -> (state key, prepared weights): switching dtypes (MPCPolicy sets its
-        # planning dtype for each decision) reuses what was prepared for each
-        self._prepared: dict[torch.dtype, tuple[tuple, dict[str, Any]]] = {}
+        # (dtype, kernels) -> (state key, prepared weights): switching dtypes (MPCPolicy sets
+        # its planning dtype for each decision) reuses what was prepared for each
+        self._prepared: dict[tuple[torch.dtype, str], tuple[tuple, dict[str, Any]]] = {}
         self._buffers: dict[tuple, Tensor] = {}
 
     def set_dtype(self, dtype: torch.dtype) -> None:
@@ -181,18 +205,30 @@ class FusedInference:
         b_out * sigma_D + mu_D), its bias kept as a separate float32 term.
         """
         key = self._state_key()
-        cached = self._prepared.get(self.dtype)
+        kernels = self.kernels()
+        cached = self._prepared.get((self.dtype, kernels))
         if cached is not None and cached[0] == key:
             return cached[1]
-        if self.dtype == torch.qint8:
+        if kernels == "int8":
             if self.ensemble.layers[0].weight.device.type != "cpu":
                 raise ValueError("int8 inference (torch.qint8) runs on CPU only; use float32 or "
                                  "bfloat16 on this device")
             prepared = self._int8_weights()
+        elif kernels == "onednn":
+            prepared = self._onednn_weights()
         else:
             prepared = self._fused_weights()
-        self._prepared[self.dtype] = (key, prepared)
+        self._prepared[(self.dtype, kernels)] = (key, prepared)
         return prepared
+
+    def kernels(self) -> str:
+        """What the next call multiplies with: ``int8`` (fbgemm), ``onednn`` or ``bmm``."""
+        if self.dtype == torch.qint8:
+            return "int8"
+        on_cpu = self.ensemble.layers[0].weight.device.type == "cpu"
+        # float32 only: bf16 bmm already runs on oneDNN, and per-member calls measured no
+        # faster there (0.89-0.99x, AVX-512 EPYC, one thread)
+        return "onednn" if self.backend == "onednn" and on_cpu and self.dtype == torch.float32 else "bmm"
 
     def _float_terms(self) -> dict[str, Any]:
         """What every dtype keeps in float32: the input normalization (x * scale + shift), the
@@ -266,6 +302,30 @@ class FusedInference:
             prepared["w_lv"] = out_w[..., d:].contiguous()
         return prepared
 
+    def _onednn_weights(self) -> dict[str, Any]:
+        """Per member: every layer's weight transposed to (out, in) and packed by oneDNN in the
+        matmul dtype, with the hidden biases in that dtype; the output layer without bias (its
+        bias, unnormalization folded in, is added in float32 as in the other paths). Used for
+        float32 only (see :meth:`kernels`)."""
+        dt, nz, layers = self.dtype, self.normalizer, self.ensemble.layers
+        d = nz.obs_dim
+
+        def pack(w: Tensor) -> Tensor:
+            return _onednn_pack(w.t().contiguous().to(dt))
+
+        prepared = self._float_terms()
+        members = []
+        for m in range(self.ensemble.ensemble_size):
+            hidden = [(pack(lay.weight.detach()[m]), lay.bias.detach()[m, 0].to(dt).contiguous())
+                      for lay in layers[:-1]]
+            out_w = layers[-1].weight.detach()[m]
+            member = dict(hidden=hidden, w_mean=pack(out_w[:, :d] * prepared["scale_d"]))
+            if self.ensemble.gaussian:
+                member["w_lv"] = pack(out_w[:, d:])
+            members.append(member)
+        prepared["members"] = members
+        return prepared
+
     def _split_weights(self, c: dict[str, Any], k: int) -> dict[str, Any]:
         """The prepared weights repeated k times along the member axis (see split_factor)."""
         if k not in c["split"]:
@@ -324,6 +384,8 @@ class FusedInference:
         """One row chunk; the result is a fresh tensor, or is written into ``out``."""
         if self.dtype == torch.qint8:
             return self._block_int8(c, obs, act, noise, out)
+        if "members" in c:
+            return self._block_onednn(c, obs, act, noise, out)
         dt = self.dtype
         dev = obs.device
         e, n, d = obs.shape
@@ -397,6 +459,41 @@ class FusedInference:
                 logvar = bound_logvar(raw, c["min_lv"], c["max_lv"])
                 nxt[m].addcmul_(noise[m], logvar.mul_(0.5).exp_().mul_(c["scale_d"]))
         return nxt
+
+    def _block_onednn(self, c: dict[str, Any], obs: Tensor, act: Tensor, noise: Tensor | None,
+                      out: Tensor | None = None) -> Tensor:
+        """One row chunk through oneDNN, a loop over members (each call uses every thread, so
+        no row blocks are needed): ``_linear_pointwise`` is x @ W^T + b with the activation
+        fused, on weights packed by :meth:`_onednn_weights`. float32 or bfloat16 matmuls; the
+        input normalization and the state addition are float32."""
+        dt = self.dtype
+        e, n, d = obs.shape
+        a = act.shape[-1]
+        x = self._buffer("in", (e, n, d + a), torch.float32, obs.device)
+        x[..., :d].copy_(obs)
+        x[..., d:].copy_(act)
+        x.mul_(c["in_scale"]).add_(c["in_shift"])                   # (x - mu) / (sigma + eps)
+        if dt != torch.float32:
+            x = x.to(dt)
+        nxt = torch.add(obs, c["b_mean"], out=out) if out is not None else torch.add(obs, c["b_mean"])
+        fused = ONEDNN_ACTIVATIONS.get(self.ensemble.activation)
+        linear = torch.ops.mkldnn._linear_pointwise
+        for m, member in enumerate(c["members"]):
+            h = x[m]
+            for w, b in member["hidden"]:
+                h = linear(h, w, b, fused or "none", [], "")         # act(h @ W + b)
+                if fused is None:
+                    self._act_inplace(h)
+            nxt[m].add_(linear(h, member["w_mean"], None, "none", [], ""))   # + sigma_D * (h @ W_out)
+            if noise is not None:
+                raw = linear(h, member["w_lv"], None, "none", [], "").float().add_(c["b_lv"][m])
+                logvar = bound_logvar(raw, c["min_lv"], c["max_lv"])
+                nxt[m].addcmul_(noise[m], logvar.mul_(0.5).exp_().mul_(c["scale_d"]))
+        return nxt
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        state.setdefault("backend", "bmm")              # pickled before the oneDNN kernels existed
+        self.__dict__.update(state)
 
     def __getstate__(self) -> dict[str, Any]:
         # prepared weights and buffers are rebuilt on demand; packed int8 weights do not copy
