@@ -432,10 +432,12 @@ def main(argv: list[str] | None = None) -> int:
         t_fwd = med[("forward", P, "fp32")]
         gf_fwd = ENSEMBLE * NUM_SEQUENCES * P * flops_row / t_fwd / 1e9
         t_rs = med[("RS", P, "ours fp32")]
-        gf_step = ENSEMBLE * NUM_SEQUENCES * HORIZON * P * flops_row / t_rs / 1e9
-        ok = "MET" if gf_fwd / fp32_peak >= TARGET_FRACTION else "not met"
+        steps = {pname: ENSEMBLE * NUM_SEQUENCES * HORIZON * P * (1 if pname == "RS" else CEM_ITERS) * flops_row
+                 / med[(pname, P, "ours fp32")] / 1e9 for pname in ("RS", "CEM4")}
+        ok = "MET" if min(steps.values()) / fp32_peak >= TARGET_FRACTION else "not met"
         print(f"  P={P:>2} fp32 model forwards: {gf_fwd / fp32_peak:.0%} of fp32 matmul throughput alone, "
-              f"{gf_step / fp32_peak:.0%} over a whole RS planning step (target {TARGET_FRACTION:.0%}): {ok}")
+              f"{steps['RS'] / fp32_peak:.0%} over a whole RS planning step, {steps['CEM4'] / fp32_peak:.0%} "
+              f"over a whole CEM step (target {TARGET_FRACTION:.0%} for both): {ok}")
         print(f"         share of the RS step spent in model forwards: {HORIZON * t_fwd / t_rs:.0%}")
     if other_impl:
         print(f"\nfp32 kernels, the default [{default_kernels}] against [{other_kernels}] (time ratio, > 1: the default is faster):")
