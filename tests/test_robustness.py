@@ -337,7 +337,9 @@ def test_reproduce_exact_and_the_listing_says_what_is_left(tmp_path, capsys):
         run = tmp_path / "obstacles_multi_iter" / f"seed{seed}"
         run.mkdir(parents=True)
         (run / "config.yaml").write_text(yaml.safe_dump(cfg))
-        (run / "run_info.json").write_text(json.dumps(info))
+        # seed 2 ran on a machine whose flags were recorded: the listing names them
+        seg = {**info["segments"][0], **({"cpu_features": ["avx2", "avx512f"]} if seed == 2 else {})}
+        (run / "run_info.json").write_text(json.dumps({**info, "segments": [seg]}))
         (run / "metrics.csv").write_text(header + "".join(f"{i},-30,600,{7200 * (i + 1) / n}\n" for i in range(rows)))
     assert mbrl(["reproduce", "--results", str(tmp_path), "--only", "obstacles_multi_iter", "--seeds", "1,2,3",
                  "--dry-run"]) == 0
@@ -345,7 +347,7 @@ def test_reproduce_exact_and_the_listing_says_what_is_left(tmp_path, capsys):
     assert done.startswith("[done   ]") and "#" not in done
     assert partial.startswith("[partial]") and partial.endswith(
         f"# {n - 2} of {n} iterations left: about {(n - 2) * 600 / 3600:.1f} h at the pace of its last "
-        "(Test CPU, 1 thread)")
+        "(Test CPU [avx2 avx512f], 1 thread)")
     assert missing.startswith("[missing]") and missing.endswith("# seed1 took 2.0 h (Test CPU, 1 thread)")
     # with 6 minutes of budget, seed 3 is not started: iteration 0 took the other seeds 10 minutes
     assert mbrl(["reproduce", "--results", str(tmp_path), "--only", "obstacles_multi_iter", "--seeds", "3",
@@ -362,7 +364,7 @@ def test_reproduce_exact_and_the_listing_says_what_is_left(tmp_path, capsys):
                  "--dry-run"]) == 0
     (partial,) = capsys.readouterr().out.splitlines()
     assert partial.endswith(f"# {n - 2} of {n} iterations left (iteration 2's data is collected): about "
-                            f"{((n - 2) * 600 - 400) / 3600:.1f} h at the pace of its last (Test CPU, 1 thread)")
+                            f"{((n - 2) * 600 - 400) / 3600:.1f} h at the pace of its last (Test CPU [avx2 avx512f], 1 thread)")
     # a finished run on an older definition of its task says how to remake it
     info["task_revision"] = 1
     (tmp_path / "obstacles_multi_iter" / "seed1" / "run_info.json").write_text(json.dumps(info))

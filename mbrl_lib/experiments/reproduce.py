@@ -228,7 +228,10 @@ def _pace(spec: RunSpec, state: str) -> str:
         info = json.loads((run / "run_info.json").read_text()) if (run / "run_info.json").exists() else {}
         last = (info.get("segments") or [info])[-1]
         threads = last.get("torch_threads")
-        return f"{last.get('cpu', 'machine not recorded')}, {threads} thread{'s' if threads != 1 else ''}"
+        # the flags beside the name: two "AMD EPYC"s differed 3x in planning speed (AVX2 only
+        # against AVX-512, where fp32 runs on oneDNN)
+        flags = f" [{' '.join(last['cpu_features'])}]" if last.get("cpu_features") else ""
+        return f"{last.get('cpu', 'machine not recorded')}{flags}, {threads} thread{'s' if threads != 1 else ''}"
 
     try:
         cfg = load_spec_config(spec)
