@@ -339,7 +339,9 @@ def test_reproduce_exact_and_the_listing_says_what_is_left(tmp_path, capsys):
         (run / "config.yaml").write_text(yaml.safe_dump(cfg))
         # seed 2 ran on a machine whose flags were recorded: the listing names them
         seg = {**info["segments"][0], **({"cpu_features": ["avx2", "avx512f"]} if seed == 2 else {})}
-        (run / "run_info.json").write_text(json.dumps({**info, "segments": [seg]}))
+        # seed 1 was continued on another machine: its total time names both
+        segs = [seg, {"cpu": "Other CPU", "torch_threads": 2}] if seed == 1 else [seg]
+        (run / "run_info.json").write_text(json.dumps({**info, "segments": segs}))
         (run / "metrics.csv").write_text(header + "".join(f"{i},-30,600,{7200 * (i + 1) / n}\n" for i in range(rows)))
     assert mbrl(["reproduce", "--results", str(tmp_path), "--only", "obstacles_multi_iter", "--seeds", "1,2,3",
                  "--dry-run"]) == 0
@@ -348,7 +350,7 @@ def test_reproduce_exact_and_the_listing_says_what_is_left(tmp_path, capsys):
     assert partial.startswith("[partial]") and partial.endswith(
         f"# {n - 2} of {n} iterations left: about {(n - 2) * 600 / 3600:.1f} h at the pace of its last "
         "(Test CPU [avx2 avx512f], 1 thread)")
-    assert missing.startswith("[missing]") and missing.endswith("# seed1 took 2.0 h (Test CPU, 1 thread)")
+    assert missing.startswith("[missing]") and missing.endswith("# seed1 took 2.0 h (Test CPU, 1 thread; then Other CPU, 2 threads)")
     # with 6 minutes of budget, seed 3 is not started: iteration 0 took the other seeds 10 minutes
     assert mbrl(["reproduce", "--results", str(tmp_path), "--only", "obstacles_multi_iter", "--seeds", "3",
                  "--hours", "0.1"]) == 0

@@ -224,14 +224,18 @@ def _pace(spec: RunSpec, state: str) -> str:
     from mbrl_lib.experiments.report import made_on_previous_task, seed_runs
     from mbrl_lib.experiments.run_folder import COLLECTED_SUFFIX, RunFolder, read_metrics
 
-    def where(run: Path) -> str:
+    def where(run: Path, whole: bool = False) -> str:
+        """The machine of the run's last segment, or (``whole``) of every segment, in order."""
         info = json.loads((run / "run_info.json").read_text()) if (run / "run_info.json").exists() else {}
-        last = (info.get("segments") or [info])[-1]
-        threads = last.get("torch_threads")
-        # the flags beside the name: two "AMD EPYC"s differed 3x in planning speed (AVX2 only
-        # against AVX-512, where fp32 runs on oneDNN)
-        flags = f" [{' '.join(last['cpu_features'])}]" if last.get("cpu_features") else ""
-        return f"{last.get('cpu', 'machine not recorded')}{flags}, {threads} thread{'s' if threads != 1 else ''}"
+        segments = info.get("segments") or [info]
+
+        def machine(seg: dict) -> str:
+            threads = seg.get("torch_threads")
+            # the flags beside the name: two "AMD EPYC"s differed 3x in planning speed (AVX2
+            # only against AVX-512, where fp32 runs on oneDNN)
+            flags = f" [{' '.join(seg['cpu_features'])}]" if seg.get("cpu_features") else ""
+            return f"{seg.get('cpu', 'machine not recorded')}{flags}, {threads} thread{'s' if threads != 1 else ''}"
+        return "; then ".join(dict.fromkeys(machine(seg) for seg in (segments if whole else segments[-1:])))
 
     try:
         cfg = load_spec_config(spec)
@@ -255,7 +259,7 @@ def _pace(spec: RunSpec, state: str) -> str:
             for other in seed_runs(spec.root, spec.label):
                 if other != spec.out and status(other, cfg.num_iters) == "done":
                     hours = float(read_metrics(other / "metrics.csv")[-1]["wall_seconds"]) / 3600
-                    return f"  # {other.name} took {hours:.1f} h ({where(other)})"
+                    return f"  # {other.name} took {hours:.1f} h ({where(other, whole=True)})"
     except (OSError, ValueError, KeyError, IndexError):
         return ""                                   # a listing never fails on an odd folder
     return ""
