@@ -165,6 +165,20 @@ def test_bad_arguments_name_the_problem():
         m.inference_backend = "mkl"
 
 
+def test_an_unpickled_engine_takes_the_kernels_of_its_machine(monkeypatch):
+    import pickle
+
+    import mbrl_lib.hardware as hw
+
+    m = model()
+    fused = engine(m, backend="onednn")
+    monkeypatch.setenv(hw.CPU_GEMM_ENV, "bmm")                 # "another machine"
+    copy = pickle.loads(pickle.dumps(fused))
+    assert copy.backend == "bmm"
+    torch.testing.assert_close(copy(*inputs(20)), reference_next_states(m.ensemble, m.normalizer, *inputs(20)),
+                               atol=1e-5, rtol=1e-5)
+
+
 def test_the_cpu_gemm_rule_and_its_override(monkeypatch):
     # oneDNN where MKL would run AVX2 code on an AVX-512 CPU (AMD), bmm everywhere else
     import mbrl_lib.hardware as hw

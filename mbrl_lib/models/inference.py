@@ -31,8 +31,8 @@ implementations of the same function live in this module, and the tests hold the
     batches, so that their activations stay in cache (one 256x256 layer alone, one thread,
     AMD EPYC AVX2: 62 GFLOP/s at 10,000 rows per member against 90 at 1,000). Measured in the
     whole forward at 10,000 rows per member, 2 threads, quiet: x1.02 without them on the AVX2
-    EPYC, x1.04 on the AVX-512 EPYC (bmm kernels) and, one thread, x1.46 there with the
-    oneDNN kernels below;
+    EPYC, x1.09 on the AVX-512 EPYC with the bmm kernels and x1.17 there with the oneDNN
+    kernels below (x1.00 at 1,000 rows on both);
   - **rows cut into blocks for an even thread load** (:func:`~mbrl_lib.models.ensemble.split_factor`:
     3 members on 2 threads would leave one thread idle a third of the time);
   - **bfloat16 ReLU on the int16 view** of the same bits (negative bf16 numbers are exactly
@@ -82,11 +82,12 @@ from mbrl_lib.models.ensemble import ACTIVATIONS, EnsembleMLP, bound_logvar, spl
 from mbrl_lib.models.normalizer import Normalizer
 
 INFERENCE_DTYPES = (torch.float32, torch.bfloat16, torch.qint8)
-ONEDNN_ACTIVATIONS = {"relu": "relu", "tanh": "tanh", "silu": "swish", "swish": "swish"}
-"""The activations oneDNN fuses into its linear (others run in place after it)."""
 """The matmul dtypes of :class:`FusedInference` (the state addition is always float32).
 ``torch.qint8``: int8 weights with dynamic int8 activations in the hidden layers, see
 :meth:`FusedInference._block_int8`."""
+
+ONEDNN_ACTIVATIONS = {"relu": "relu", "tanh": "tanh", "silu": "swish", "swish": "swish"}
+"""The activations oneDNN fuses into its linear (others run in place after it)."""
 
 
 def _pad16(n: int) -> int:
@@ -97,8 +98,8 @@ def _pad16(n: int) -> int:
 def _onednn_pack(w: Tensor) -> Tensor:
     """An (out, in) weight in oneDNN's packed layout for ``_linear_pointwise``. The row hint
     is one episode's decision (1,000 rows per member): packed for it, the 3-member cheetah
-    forward ran 1.3x (1,000 rows) and 1.6x (10,000) faster than on the plain weight (AVX-512
-    EPYC, one thread)."""
+    forward ran 1.15x (1,000 rows) and 1.18x (10,000) faster than on the plain weight (AVX-512
+    EPYC, quiet, 2 threads)."""
     return torch.ops.mkldnn._reorder_linear_weight(w, 1000)
 
 
@@ -228,8 +229,8 @@ class FusedInference:
         if self.dtype == torch.qint8:
             return "int8"
         on_cpu = self.ensemble.layers[0].weight.device.type == "cpu"
-        # float32 only: bf16 bmm already runs on oneDNN, and per-member calls measured no
-        # faster there (0.89-0.99x, AVX-512 EPYC, one thread)
+        # float32 only: bf16 bmm already runs on oneDNN, and per-member calls only tied it
+        # there (1.00x, AVX-512 EPYC, quiet, 2 threads)
         return "onednn" if self.backend == "onednn" and on_cpu and self.dtype == torch.float32 else "bmm"
 
     def _float_terms(self) -> dict[str, Any]:
@@ -494,7 +495,8 @@ class FusedInference:
         return nxt
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        state.setdefault("backend", "bmm")              # pickled before the oneDNN kernels existed
+        # the kernels belong to the machine that unpickles (a Ray worker may have another CPU)
+        state["backend"] = cpu_gemm_backend()
         self.__dict__.update(state)
 
     def __getstate__(self) -> dict[str, Any]:
