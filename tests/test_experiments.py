@@ -218,7 +218,10 @@ def test_choose_planning_dtype_restores_the_model_and_int8_refused_off_cpu(monke
     model = mpc_loop.build_model(cfg, 4, 2, torch.device("cpu"))
     model.set_inference_dtype(torch.float32)
     dtype, timings = mpc_loop.choose_planning_dtype(model, rows=64, rounds=2)
-    assert dtype in (torch.float32, torch.qint8) and set(timings) >= {"float32", "int8"}
+    # bf16 is a candidate exactly where it is native (AMX or AVX512-BF16); the fastest wins
+    native = mpc_loop.native_bf16_matmul()
+    assert set(timings) == {"float32", "int8", *(["bfloat16"] if native else [])}
+    assert dtype == mpc_loop._DTYPES[min(timings, key=timings.get)]
     assert model.inference_dtype == torch.float32
     from mbrl_lib.experiments.runner import check_planning_dtype
 
