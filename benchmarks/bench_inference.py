@@ -12,7 +12,7 @@ bench``). About two minutes at the defaults (one of them compiling and tuning th
   :func:`~mbrl_lib.hardware.cpu_gemm_backend` picks on this CPU is marked ``default``);
 * ``fused [K] without X``: the same with one trick taken out (bmm: folded bias and padding,
   padding alone, reused buffers, row chunks, row blocks for the thread load; oneDNN: packed
-  weights, reused buffers, row chunks);
+  weights, row chunks);
 * the mainstream alternatives, so that a hand-written trick has to beat them on this CPU:
   ``torch.compile`` of the reference (inductor's generated C++), ``torch.compile`` in
   ``max-autotune`` mode with inductor's freezing (pre-packed weights, its C++ GEMM template with
@@ -199,7 +199,8 @@ def main(argv: list[str] | None = None) -> int:
                     engines["fused [bmm] without padding"] = _Without(model, be, pad=False)
                 else:
                     engines["fused [onednn] without packed weights"] = _Without(model, be, packed=False)
-                engines[f"fused [{be}] without reused buffers"] = _Without(model, be, buffers=False)
+                if be == "bmm":          # the oneDNN path allocates (reused buffers measured no gain there)
+                    engines["fused [bmm] without reused buffers"] = _Without(model, be, buffers=False)
                 engines[f"fused [{be}] without row chunks"] = _Without(model, be, chunks=False)
                 if be == "bmm" and torch.get_num_threads() > 1:
                     engines["fused [bmm] without row blocks"] = _Without(model, be, blocks=False)

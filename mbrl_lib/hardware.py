@@ -53,8 +53,11 @@ def cpu_vendor() -> str:
     return ""
 
 
+CPU_GEMM_BACKENDS = ("bmm", "onednn")
+"""The kernel choices of :func:`cpu_gemm_backend`."""
+
 CPU_GEMM_ENV = "MBRL_CPU_GEMM"
-"""Environment variable that overrides :func:`cpu_gemm_backend`: ``bmm`` or ``onednn``."""
+"""Environment variable that overrides :func:`cpu_gemm_backend`: one of :data:`CPU_GEMM_BACKENDS`."""
 
 
 def cpu_gemm_backend() -> str:
@@ -76,7 +79,7 @@ def cpu_gemm_backend() -> str:
     """
     forced = os.environ.get(CPU_GEMM_ENV, "").strip().lower()
     if forced:
-        if forced not in ("bmm", "onednn"):
+        if forced not in CPU_GEMM_BACKENDS:
             raise ValueError(f"{CPU_GEMM_ENV} must be 'bmm' or 'onednn', got {forced!r}")
         return forced
     import torch
@@ -99,5 +102,5 @@ def native_bf16_matmul(device: str = "cpu") -> bool:
     return "amx_bf16" in feats or "avx512_bf16" in feats
 
 
-__all__ = ["CPU_GEMM_ENV", "MATMUL_FLAGS", "cpu_gemm_backend", "cpu_model", "cpu_features", "cpu_vendor",
+__all__ = ["CPU_GEMM_BACKENDS", "CPU_GEMM_ENV", "MATMUL_FLAGS", "cpu_gemm_backend", "cpu_model", "cpu_features", "cpu_vendor",
            "native_bf16_matmul"]

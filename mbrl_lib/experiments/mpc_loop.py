@@ -240,9 +240,9 @@ def run_mpc(cfg: ExperimentConfig, folder: RunFolder, device: torch.device,
     algorithm = MPCWithAggregation(cfg, device)
     planning = planning_cost(cfg, algorithm.model, algorithm.task)
     planning["dtype"] = next(name for name, dt in _DTYPES.items() if dt == algorithm.inference_dtype)
-    # the CPU kernels (hardware.cpu_gemm_backend: oneDNN on AMD CPUs with AVX-512, else bmm)
-    planning["cpu_gemm"] = "int8" if planning["dtype"] == "int8" else (
-        algorithm.model.inference_backend if device.type == "cpu" else "bmm")
+    # the kernels of the planning dtype here (int8, or oneDNN for float32 on AMD CPUs with
+    # AVX-512, else bmm)
+    planning["cpu_gemm"] = algorithm.model.inference_kernels(algorithm.inference_dtype)
     if algorithm.dtype_timings_ms:
         planning["dtype_ms_per_model_call"] = algorithm.dtype_timings_ms
     # auto re-times on every start, and the kernels follow the CPU, so a run continued on

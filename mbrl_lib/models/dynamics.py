@@ -28,6 +28,7 @@ from torch import Tensor, nn
 from tqdm.auto import tqdm
 
 from mbrl_lib.errors import NumericalError
+from mbrl_lib.hardware import CPU_GEMM_BACKENDS
 from mbrl_lib.models.ensemble import EnsembleMLP, check_activation
 from mbrl_lib.models.inference import FusedInference
 from mbrl_lib.models.normalizer import Normalizer
@@ -248,11 +249,16 @@ class DynamicsModel(nn.Module):
 
     @inference_backend.setter
     def inference_backend(self, backend: str) -> None:
-        if backend not in ("bmm", "onednn"):
+        if backend not in CPU_GEMM_BACKENDS:
             raise ValueError(f"inference_backend must be 'bmm' or 'onednn', got {backend!r}")
         if backend == "onednn" and not torch.backends.mkldnn.is_available():
             raise ValueError("inference_backend 'onednn' needs a torch built with oneDNN (mkldnn)")
         self._engine.backend = backend
+
+    def inference_kernels(self, dtype: torch.dtype | None = None) -> str:
+        """What a prediction in ``dtype`` (default: :attr:`inference_dtype`) multiplies with
+        here: ``"int8"`` (fbgemm), ``"onednn"`` or ``"bmm"``."""
+        return self._engine.kernels(dtype)
 
     def set_inference_dtype(self, dtype: torch.dtype) -> None:
         """Choose the matmul dtype of :meth:`predict` / :meth:`predict_members`.

@@ -103,6 +103,23 @@ def _onednn_pack(w: Tensor) -> Tensor:
     return torch.ops.mkldnn._reorder_linear_weight(w, 1000)
 
 
+def _member_loop_start(c: dict[str, Any], obs: Tensor, act: Tensor,
+                       out: Tensor | None) -> tuple[Tensor, Tensor]:
+    """What the per-member paths (int8, oneDNN) start from: the normalized input (E, N,
+    obs_dim + act_dim) and s + mu_D + sigma_D * b_out (E, N, obs_dim), in float32, the second
+    written into ``out`` when given."""
+    x = torch.cat([obs, act], dim=-1).mul_(c["in_scale"]).add_(c["in_shift"])   # (x - mu) / (sigma + eps)
+    nxt = torch.add(obs, c["b_mean"], out=out) if out is not None else torch.add(obs, c["b_mean"])
+    return x, nxt
+
+
+def _add_noise(c: dict[str, Any], nxt: Tensor, noise: Tensor, raw_logvar: Tensor) -> None:
+    """nxt += noise * std in place, for a Gaussian head: the raw log-variance bounded, the
+    normalized-space std exp(logvar / 2) unnormalized by (sigma_D + eps)."""
+    logvar = bound_logvar(raw_logvar, c["min_lv"], c["max_lv"])
+    nxt.addcmul_(noise, logvar.mul_(0.5).exp_().mul_(c["scale_d"]))
+
+
 @torch.no_grad()
 def reference_next_states(ensemble: EnsembleMLP, normalizer: Normalizer, obs: Tensor, act: Tensor,
                           noise: Tensor | None = None) -> Tensor:
@@ -224,14 +241,16 @@ class FusedInference:
         self._prepared[(self.dtype, kernels)] = (key, prepared)
         return prepared
 
-    def kernels(self) -> str:
-        """What the next call multiplies with: ``int8`` (fbgemm), ``onednn`` or ``bmm``."""
-        if self.dtype == torch.qint8:
+    def kernels(self, dtype: torch.dtype | None = None) -> str:
+        """What a call in ``dtype`` (default: the current one) multiplies with: ``int8``
+        (fbgemm), ``onednn`` or ``bmm``."""
+        dtype = self.dtype if dtype is None else dtype
+        if dtype == torch.qint8:
             return "int8"
         on_cpu = self.ensemble.layers[0].weight.device.type == "cpu"
         # float32 only: bf16 bmm already runs on oneDNN, and per-member calls only tied it
         # there (1.00x, AVX-512 EPYC, quiet, 2 threads)
-        return "onednn" if self.backend == "onednn" and on_cpu and self.dtype == torch.float32 else "bmm"
+        return "onednn" if self.backend == "onednn" and on_cpu and dtype == torch.float32 else "bmm"
 
     def _float_terms(self) -> dict[str, Any]:
         """What every dtype keeps in float32: the input normalization (x * scale + shift), the
@@ -306,20 +325,19 @@ class FusedInference:
         return prepared
 
     def _onednn_weights(self) -> dict[str, Any]:
-        """Per member: every layer's weight transposed to (out, in) and packed by oneDNN in the
-        matmul dtype, with the hidden biases in that dtype; the output layer without bias (its
-        bias, unnormalization folded in, is added in float32 as in the other paths). Used for
-        float32 only (see :meth:`kernels`)."""
-        dt, nz, layers = self.dtype, self.normalizer, self.ensemble.layers
+        """Per member (float32, the only dtype :meth:`kernels` sends to oneDNN): every layer's
+        weight transposed to (out, in) and packed by oneDNN, with the hidden biases; the output
+        layer without bias (its bias, unnormalization folded in, is added as in the other paths)."""
+        nz, layers = self.normalizer, self.ensemble.layers
         d = nz.obs_dim
 
         def pack(w: Tensor) -> Tensor:
-            return _onednn_pack(w.t().contiguous().to(dt))
+            return _onednn_pack(w.t().contiguous())
 
         prepared = self._float_terms()
         members = []
         for m in range(self.ensemble.ensemble_size):
-            hidden = [(pack(lay.weight.detach()[m]), lay.bias.detach()[m, 0].to(dt).contiguous())
+            hidden = [(pack(lay.weight.detach()[m]), lay.bias.detach()[m, 0].contiguous())
                       for lay in layers[:-1]]
             out_w = layers[-1].weight.detach()[m]
             member = dict(hidden=hidden, w_mean=pack(out_w[:, :d] * prepared["scale_d"]))
@@ -385,9 +403,10 @@ class FusedInference:
     def _block(self, c: dict[str, Any], obs: Tensor, act: Tensor, noise: Tensor | None,
                out: Tensor | None = None) -> Tensor:
         """One row chunk; the result is a fresh tensor, or is written into ``out``."""
-        if self.dtype == torch.qint8:
+        kernels = self.kernels()
+        if kernels == "int8":
             return self._block_int8(c, obs, act, noise, out)
-        if "members" in c:
+        if kernels == "onednn":
             return self._block_onednn(c, obs, act, noise, out)
         dt = self.dtype
         dev = obs.device
@@ -423,10 +442,7 @@ class FusedInference:
         delta = torch.bmm(x, wm, out=self._buffer("delta", (e * k, n // k, wm.shape[-1]), dt, dev))
         nxt_k.add_(delta[..., :d])                         # + sigma_D * (h @ W_out), in float32
         if noise is not None:
-            raw = torch.bmm(x, w["w_lv"]).float().add_(w["b_lv"]).view(e, n, d)
-            logvar = bound_logvar(raw, c["min_lv"], c["max_lv"])
-            # normalized-space std exp(logvar / 2), unnormalized by (sigma_D + eps)
-            nxt.addcmul_(noise, logvar.mul_(0.5).exp_().mul_(c["scale_d"]))
+            _add_noise(c, nxt, noise, torch.bmm(x, w["w_lv"]).float().add_(w["b_lv"]).view(e, n, d))
         if out is not None:
             out.copy_(nxt)
             return out
@@ -445,11 +461,9 @@ class FusedInference:
         rows are predicted together: row chunks or a different batch give slightly other
         numbers; the same call repeated gives the same.
         """
-        e, n, d = obs.shape
-        x = torch.cat([obs, act], dim=-1).mul_(c["in_scale"]).add_(c["in_shift"])   # normalized input
-        nxt = torch.add(obs, c["b_mean"], out=out) if out is not None else torch.add(obs, c["b_mean"])
+        x, nxt = _member_loop_start(c, obs, act, out)
         relu = self.ensemble.activation == "relu"
-        for m in range(e):
+        for m in range(obs.shape[0]):
             h = x[m]
             for packed in c["packed"][m]:
                 if relu:
@@ -458,27 +472,15 @@ class FusedInference:
                     h = self._act_inplace(torch.ops.quantized.linear_dynamic(h, packed, True))
             nxt[m].addmm_(h, c["w_mean"][m])               # + sigma_D * (h @ W_out), float32
             if noise is not None:
-                raw = torch.addmm(c["b_lv"][m], h, c["w_lv"][m])
-                logvar = bound_logvar(raw, c["min_lv"], c["max_lv"])
-                nxt[m].addcmul_(noise[m], logvar.mul_(0.5).exp_().mul_(c["scale_d"]))
+                _add_noise(c, nxt[m], noise[m], torch.addmm(c["b_lv"][m], h, c["w_lv"][m]))
         return nxt
 
     def _block_onednn(self, c: dict[str, Any], obs: Tensor, act: Tensor, noise: Tensor | None,
                       out: Tensor | None = None) -> Tensor:
         """One row chunk through oneDNN, a loop over members (each call uses every thread, so
         no row blocks are needed): ``_linear_pointwise`` is x @ W^T + b with the activation
-        fused, on weights packed by :meth:`_onednn_weights`. float32 or bfloat16 matmuls; the
-        input normalization and the state addition are float32."""
-        dt = self.dtype
-        e, n, d = obs.shape
-        a = act.shape[-1]
-        x = self._buffer("in", (e, n, d + a), torch.float32, obs.device)
-        x[..., :d].copy_(obs)
-        x[..., d:].copy_(act)
-        x.mul_(c["in_scale"]).add_(c["in_shift"])                   # (x - mu) / (sigma + eps)
-        if dt != torch.float32:
-            x = x.to(dt)
-        nxt = torch.add(obs, c["b_mean"], out=out) if out is not None else torch.add(obs, c["b_mean"])
+        fused, on weights packed by :meth:`_onednn_weights`, float32."""
+        x, nxt = _member_loop_start(c, obs, act, out)
         fused = ONEDNN_ACTIVATIONS.get(self.ensemble.activation)
         linear = torch.ops.mkldnn._linear_pointwise
         for m, member in enumerate(c["members"]):
@@ -489,9 +491,7 @@ class FusedInference:
                     self._act_inplace(h)
             nxt[m].add_(linear(h, member["w_mean"], None, "none", [], ""))   # + sigma_D * (h @ W_out)
             if noise is not None:
-                raw = linear(h, member["w_lv"], None, "none", [], "").float().add_(c["b_lv"][m])
-                logvar = bound_logvar(raw, c["min_lv"], c["max_lv"])
-                nxt[m].addcmul_(noise[m], logvar.mul_(0.5).exp_().mul_(c["scale_d"]))
+                _add_noise(c, nxt[m], noise[m], linear(h, member["w_lv"], None, "none", [], "").add_(c["b_lv"][m]))
         return nxt
 
     def __setstate__(self, state: dict[str, Any]) -> None:
