@@ -35,8 +35,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--no-progress", action="store_true", help="print one line per iteration instead of bars")
     run.add_argument("--hours", type=_hours, default=None, metavar="H",
                      help="time budget: stop at the last iteration boundary that fits (MPC: or after an "
-                          "iteration's data collection), resumable; iteration 0 always runs, nothing "
-                          "being measured before it")
+                          "iteration's data collection), resumable; estimates made on another machine "
+                          "are rescaled to this one, and an MPC run's iteration 0 is estimated from one "
+                          "planning step timed here")
     run.add_argument("--discard-checkpoint-when-done", action="store_true",
                      help="remove the checkpoints once the last iteration is done (logs stay)")
 
@@ -65,7 +66,8 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("--hours", type=_hours, default=None, metavar="H",
                      help="time budget for the whole queue: each run stops at an iteration boundary "
                           "(MPC: or after an iteration's data collection); a missing run whose "
-                          "other seeds took longer over iteration 0 than what is left is not started")
+                          "iteration 0 would not fit in what is left (from other seeds, rescaled to "
+                          "this machine, or from one planning step timed here) is not started")
     rep.add_argument("--dry-run", action="store_true", help="print the commands and their state only")
     rep.add_argument("--beyond", action="store_true",
                      help="the experiments past the assignments (iCEM, MPPI, PETS) instead")

@@ -1,7 +1,9 @@
 """A wall-clock budget for one invocation of a run: stop at the last iteration boundary that fits.
 
 The loops ask :meth:`Budget.allows` before they start an iteration; the estimate comes from
-the iterations already finished (see :func:`estimate_iteration_seconds`). An MPC iteration
+the iterations already finished (see :func:`estimate_iteration_seconds`), rescaled when they
+ran on another machine, and before any is finished from a probe of this machine's planning
+(both from :mod:`mbrl_lib.experiments.pace`, handed in by the runner). An MPC iteration
 is asked about in two parts, its data collection and the rest (training, evaluation), so that
 a run can also stop between them (see :mod:`mbrl_lib.experiments.skeleton`).
 """
@@ -9,6 +11,7 @@ a run can also stop between them (see :mod:`mbrl_lib.experiments.skeleton`).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from mbrl_lib.experiments.config import ExperimentConfig
@@ -28,6 +31,11 @@ class Budget:
     stopped_after_collection: int | None = None
     """The iteration whose training and evaluation it refused, its data being collected."""
     reason: str = ""
+    rescale: Callable[[list[dict]], tuple[float, str]] | None = None
+    """(factor, what it rests on) for an estimate from the last of these rows, which may have
+    been measured on another machine (:class:`~mbrl_lib.experiments.pace.PlanningPace`)."""
+    first_iteration: Callable[[], float] | None = None
+    """Seconds the first iteration should take here while none is finished (None: unknown)."""
 
     def left_seconds(self) -> float:
         return float("inf") if self.hours is None else self.hours * 3600 - (time.monotonic() - self.started)
@@ -39,7 +47,18 @@ class Budget:
             return True
         whole = estimate_iteration_seconds(cfg, rows)
         collect = estimate_collection_seconds(cfg, rows)
-        estimate = {"whole": whole, "collect": collect, "rest": max(whole - collect, 0.0)}[part]
+        basis, what = "", None
+        if rows and self.rescale is not None:
+            factor, basis = self.rescale(rows)
+            whole, collect = whole * factor, collect * factor
+        if not rows and self.first_iteration is not None:
+            # nothing measured yet: every part is asked about as the whole iteration, so that
+            # a first iteration that cannot fit is refused before its data collection
+            estimate = self.first_iteration()
+            basis = " (from one evaluation step timed on this machine, full-length episodes)"
+            what = f"iteration {iteration}"
+        else:
+            estimate = {"whole": whole, "collect": collect, "rest": max(whole - collect, 0.0)}[part]
         need = estimate * SAFETY
         left = self.left_seconds()
         if need <= left:
@@ -47,10 +66,10 @@ class Budget:
         self.stopped_before = iteration
         if part == "rest":
             self.stopped_after_collection = iteration
-        what = {"whole": f"iteration {iteration}", "collect": f"the data collection of iteration {iteration}",
-                "rest": f"the training and evaluation of iteration {iteration}"}[part]
+        what = what or {"whole": f"iteration {iteration}", "collect": f"the data collection of iteration {iteration}",
+                        "rest": f"the training and evaluation of iteration {iteration}"}[part]
         self.reason = (f"the time budget of {self.hours:g} h leaves {max(left, 0) / 60:.1f} min, and "
-                       f"{what} is estimated at {need / 60:.1f} min")
+                       f"{what} is estimated at {need / 60:.1f} min{basis}")
         return False
 
 

@@ -17,7 +17,9 @@ one-iteration runs of :data:`PETS_DIAGNOSIS`).
 :mod:`mbrl_lib.experiments.sweep`). ``--hours H`` is a budget for the whole queue: each run gets what is left of it and stops at
 the last iteration boundary that fits (an MPC run possibly after an iteration's data collection),
 keeping one verified checkpoint in its folder; a missing run is not started when another seed
-of it took longer over its iteration 0 than the budget leaves. Commit
+of it took longer over its iteration 0 than the budget leaves (its time rescaled to this machine
+where another made it) or, with no seed measured, when one evaluation step timed here says so
+(:mod:`mbrl_lib.experiments.pace`). Commit
 that folder and the next ``mbrl reproduce``, from any clone on any machine, continues it. A
 run that finishes drops its checkpoints, so that results/ keeps only logs of finished runs.
 """
@@ -221,6 +223,7 @@ def _pace(spec: RunSpec, state: str) -> str:
     import json
 
     from mbrl_lib.experiments.budget import estimate_collection_seconds, estimate_iteration_seconds
+    from mbrl_lib.experiments.pace import PlanningPace, iteration_segment
     from mbrl_lib.experiments.report import made_on_previous_task, seed_runs
     from mbrl_lib.experiments.run_folder import COLLECTED_SUFFIX, RunFolder, read_metrics
 
@@ -253,8 +256,18 @@ def _pace(spec: RunSpec, state: str) -> str:
             if newest and newest[0].name.endswith(COLLECTED_SUFFIX):   # stopped inside an iteration
                 seconds -= estimate_collection_seconds(cfg, rows)
                 collected = f" (iteration {len(rows)}'s data is collected)"
-            return (f"  # {left} of {cfg.num_iters} iterations left{collected}: about {seconds / 3600:.1f} h "
+            text = (f"  # {left} of {cfg.num_iters} iterations left{collected}: about {seconds / 3600:.1f} h "
                     f"at the pace of its last ({where(spec.out)})")
+            if rows and cfg.algorithm == "mpc":
+                # made on another machine: what the same work should take here (pace.py)
+                info = json.loads((spec.out / "run_info.json").read_text()) if (spec.out / "run_info.json").exists() else {}
+                try:
+                    factor, _ = PlanningPace(cfg).factor(rows[-1], iteration_segment(info, int(rows[-1]["iteration"])))
+                except RuntimeError:                # the probe could not plan here (a listing goes on)
+                    factor = 1.0
+                if factor != 1.0:
+                    text += f", about {seconds * factor / 3600:.1f} h here (one evaluation step timed here)"
+            return text
         if state == "missing":
             for other in seed_runs(spec.root, spec.label):
                 if other != spec.out and status(other, cfg.num_iters) == "done":

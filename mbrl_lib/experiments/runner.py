@@ -7,8 +7,11 @@ Example (the smallest shipped experiment, a few minutes on 2 CPU cores):
 A run can be given a time budget (``hours``): it then stops at the last iteration boundary
 that fits (an MPC run also between an iteration's data collection and its training), with a
 complete checkpoint, and ``mbrl run --resume <folder>`` continues it, on this
-machine or on another one from a committed copy of the folder. Iteration 0 always runs: the
-estimates come from finished iterations (``mbrl reproduce`` also asks another seed's).
+machine or on another one from a committed copy of the folder. The estimates come from finished
+iterations, rescaled to this machine where another made them; an MPC run's iteration 0, before
+anything is finished, is estimated from one planning step timed here
+(:mod:`mbrl_lib.experiments.pace`; ``mbrl reproduce`` also asks another seed's). A run that does
+not plan (SAC, MBPO) always runs its iteration 0.
 """
 
 from __future__ import annotations
@@ -133,6 +136,16 @@ def run_experiment(
     if checkpoint is not None:
         folder.update_info(segment={"resumed_from_checkpoint": checkpoint.path.name})
     budget = Budget(hours)
+    if hours is not None and cfg.algorithm == "mpc":
+        # estimates from iterations another machine made are rescaled to this one (pace.py)
+        from mbrl_lib.experiments.pace import PlanningPace, iteration_segment
+
+        pace = PlanningPace(cfg)
+
+        def rescale(rows: list[dict]) -> tuple[float, str]:
+            return pace.factor(rows[-1], iteration_segment(folder.read_info(), int(rows[-1]["iteration"])))
+
+        budget.rescale, budget.first_iteration = rescale, pace.first_iteration_seconds
     started = time.perf_counter()
     stopped, rows = "error", []
     try:
@@ -157,7 +170,8 @@ def run_experiment(
                            time.perf_counter() - started)
     if stopped == "budget":
         folder.keep_only_latest_checkpoint()
-        where = f"after iteration {len(rows) - 1} of {cfg.num_iters}"
+        where = (f"after iteration {len(rows) - 1} of {cfg.num_iters}" if rows
+                 else f"before iteration 0 of {cfg.num_iters}")
         if budget.stopped_after_collection is not None:
             where = (f"inside iteration {budget.stopped_after_collection} of {cfg.num_iters}, after its data "
                      "collection (the resume trains and evaluates)")

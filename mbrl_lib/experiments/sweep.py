@@ -122,25 +122,43 @@ def run_spec(spec: RunSpec, hours: float | None = None) -> Outcome:
 
 def _first_iteration_too_long(spec: RunSpec, hours: float) -> str:
     """Why a missing run should not start within ``hours``, or "": a run's own budget cannot
-    guard its iteration 0 (nothing is measured yet), but another seed of the same experiment
-    that took longer over it (the slowest such seed, with the budget's margin) can."""
+    stop inside its iteration 0, so the estimate is made here first, from another seed of the
+    same experiment (the slowest, its time rescaled to this machine where another made it,
+    see :mod:`~mbrl_lib.experiments.pace`) or, for an MPC run with no seed measured yet, from
+    one evaluation step timed here; with the budget's margin."""
+    import json
+
     from mbrl_lib.experiments.budget import SAFETY
+    from mbrl_lib.experiments.pace import PlanningPace, iteration_segment
     from mbrl_lib.experiments.report import seed_runs
     from mbrl_lib.experiments.run_folder import read_metrics
 
+    cfg = load_spec_config(spec)
+    pace = PlanningPace(cfg)
     measured = []
     for other in seed_runs(spec.root, spec.label):
         try:
             rows = read_metrics(other / "metrics.csv")
-            if other != spec.out and rows:
-                measured.append((float(rows[0]["iter_seconds"]), str(other)))
+            if other == spec.out or not rows:
+                continue
+            info_path = other / "run_info.json"
+            info = json.loads(info_path.read_text()) if info_path.exists() else {}
+            factor, basis = pace.factor(rows[0], iteration_segment(info, 0))
+            seconds = float(rows[0]["iter_seconds"]) * factor
+            measured.append((seconds, f"took {seconds / 60:.1f} min on {other}{basis}" if factor == 1.0
+                             else f"should take {seconds / 60:.1f} min here, from {other}{basis}"))
         except (OSError, ValueError, KeyError):
             continue                                  # an odd folder is no measurement
-    if not measured or max(measured)[0] * SAFETY <= hours * 3600:
+    if measured:
+        seconds, what = max(measured)
+        source = f"its iteration 0 {what}"
+    else:
+        seconds = pace.first_iteration_seconds()
+        source = (f"its iteration 0 should take {seconds / 60:.1f} min here (one evaluation step timed "
+                  "on this machine, full-length episodes)")
+    if seconds * SAFETY <= hours * 3600:
         return ""
-    seconds, where = max(measured)
-    return (f"its iteration 0 took {seconds / 60:.1f} min on {where}, more than the {hours * 60:.1f} min "
-            f"the time budget leaves (with a margin of {SAFETY:g}x)")
+    return f"{source}, more than the {hours * 60:.1f} min the time budget leaves (with a margin of {SAFETY:g}x)"
 
 
 def expand(config: str, seeds: Sequence[int], grid: Sequence[tuple[str, Sequence[str]]],
