@@ -18,8 +18,10 @@ bench``). About two minutes at the defaults (one of them compiling and tuning th
   ``max-autotune`` mode with inductor's freezing (pre-packed weights, its C++ GEMM template with
   bias and ReLU fused, chosen per layer against MKL and oneDNN), and the int8 path (fbgemm);
 * the machine's own fp32 GEMM rate (4096x256 @ 256x256), the limit the fused path is held to:
-  the faster of ``torch.mm`` (MKL) and oneDNN's linear, because MKL runs AVX2 code on AMD CPUs
-  with AVX-512, where oneDNN's rate is the machine's.
+  the fastest of ``torch.mm`` (MKL) and oneDNN's linear on the plain and on the packed weight
+  (as the fast path multiplies), because MKL runs AVX2 code on AMD CPUs with AVX-512, where
+  oneDNN's rate is the machine's, and packing pays there (quiet AVX-512 EPYC, 2 threads: 553
+  GFLOP/s packed against about 430 plain).
 
 It prints medians, GFLOP/s, the share of the GEMM limit and, per trick, whether it measured
 faster here. bfloat16 is timed only where the CPU has native bf16 matmuls (AMX or
@@ -175,6 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     default = cpu_gemm_backend()
     backends = ["bmm", *(["onednn"] if torch.backends.mkldnn.is_available() else [])]
     bt, zero = b.t().contiguous(), torch.zeros(256)
+    bt_packed = torch.ops.mkldnn._reorder_linear_weight(bt, 4096) if "onednn" in backends else None
     print(f"fast-path kernels on this CPU (hardware.cpu_gemm_backend): {default}")
     t0 = time.perf_counter()
     compiled = torch.compile(lambda o, u: reference_next_states(model.ensemble, model.normalizer, o, u))
@@ -229,6 +232,9 @@ def main(argv: list[str] | None = None) -> int:
                 if "onednn" in backends:
                     variants["GEMM 4096x256x256 oneDNN"] = (
                         (lambda: torch.ops.mkldnn._linear_pointwise(a, bt, zero, "none", [], "")), 10)
+                    # and on the weight packed ahead, as the fast path multiplies: the best rate
+                    variants["GEMM 4096x256x256 oneDNN packed"] = (
+                        (lambda: torch.ops.mkldnn._linear_pointwise(a, bt_packed, zero, "none", [], "")), 10)
             med, _ = interleaved(variants, rounds=args.rounds)
             gemms = {k[len("GEMM 4096x256x256 "):]: gemm_flops / t / 1e9 for k, t in med.items() if k.startswith("GEMM")}
             gemm = max(gemms.values()) if gemms else None

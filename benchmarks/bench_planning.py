@@ -15,8 +15,9 @@ What it measures (2 torch threads, set explicitly), as medians over interleaved 
 * fp32 planning also with the other CPU kernels than the ones this CPU gets by default
   (:func:`mbrl_lib.hardware.cpu_gemm_backend`: oneDNN on AMD CPUs with AVX-512, bmm/MKL
   elsewhere), so that every machine shows whether its default is right;
-* the machine's fp32 and bf16 matmul throughput in the same run (fp32: the faster of MKL's
-  ``torch.mm`` and oneDNN's linear, since MKL runs AVX2 code on AMD CPUs with AVX-512), and the
+* the machine's fp32 and bf16 matmul throughput in the same run (fp32: the fastest of MKL's
+  ``torch.mm`` and oneDNN's linear on the plain and on the packed weight, since MKL runs AVX2
+  code on AMD CPUs with AVX-512 and packing pays there), and the
   GFLOP/s that the model forwards reach (alone, and inside a planning step) as a fraction of it.
 
 Measurements wait until no other process is runnable (the 2 cores are shared); the load
@@ -128,13 +129,17 @@ def median_time(fn: Callable[[], object], repeats: int) -> float:
     return statistics.median(times)
 
 
-def matmul_gflops(dtype: torch.dtype, m: int, k: int, n: int, repeats: int, onednn: bool = False) -> float:
-    """GFLOP/s of an (m, k) @ (k, n) matmul: ``torch.mm``, or oneDNN's linear if ``onednn``."""
+def matmul_gflops(dtype: torch.dtype, m: int, k: int, n: int, repeats: int, onednn: bool = False,
+                  packed: bool = False) -> float:
+    """GFLOP/s of an (m, k) @ (k, n) matmul: ``torch.mm``, or oneDNN's linear if ``onednn``, on
+    the weight packed ahead for m rows if ``packed`` (as the fast inference path multiplies)."""
     a = torch.randn(m, k).to(dtype)
     b = torch.randn(k, n).to(dtype)
     out = torch.empty(m, n, dtype=dtype)
     if onednn:
         bt, zero = b.t().contiguous(), torch.zeros(n, dtype=dtype)
+        if packed:
+            bt = torch.ops.mkldnn._reorder_linear_weight(bt, m)
         fn = lambda: torch.ops.mkldnn._linear_pointwise(a, bt, zero, "none", [], "")  # noqa: E731
     else:
         fn = lambda: torch.mm(a, b, out=out)  # noqa: E731
@@ -354,11 +359,12 @@ def main(argv: list[str] | None = None) -> int:
         for d, dt in dtypes.items():
             variants[("forward", P, d)] = lambda fwd=fwd, dt=dt: fwd(dt)
 
-    mm_shapes = {"fp32 4096x256x256": (torch.float32, 4096, 256, 256, False),
-                 **({"fp32 4096x256x256 oneDNN": (torch.float32, 4096, 256, 256, True)}
+    mm_shapes = {"fp32 4096x256x256": (torch.float32, 4096, 256, 256, False, False),
+                 **({"fp32 4096x256x256 oneDNN": (torch.float32, 4096, 256, 256, True, False),
+                     "fp32 4096x256x256 oneDNN packed": (torch.float32, 4096, 256, 256, True, True)}
                     if torch.backends.mkldnn.is_available() else {}),
-                 **({"bf16 4096x256x256": (torch.bfloat16, 4096, 256, 256, False)} if bf16 else {}),
-                 "fp32 2048^3": (torch.float32, 2048, 2048, 2048, False)}
+                 **({"bf16 4096x256x256": (torch.bfloat16, 4096, 256, 256, False, False)} if bf16 else {}),
+                 "fp32 2048^3": (torch.float32, 2048, 2048, 2048, False, False)}
 
     for fn in variants.values():  # warm-up (allocator, weight caches, first-call costs)
         fn()
@@ -371,9 +377,9 @@ def main(argv: list[str] | None = None) -> int:
     for r in range(repeats):
         # rotate the order each round: variants interleaved, none always first
         order = keys[r % len(keys):] + keys[: r % len(keys)]
-        for name, (dt, m, k, n, onednn) in mm_shapes.items():
+        for name, (dt, m, k, n, onednn, packed) in mm_shapes.items():
             quiet()
-            mm[name].append(matmul_gflops(dt, m, k, n, repeats=5 if m < 2048 else 3, onednn=onednn))
+            mm[name].append(matmul_gflops(dt, m, k, n, repeats=5 if m < 2048 else 3, onednn=onednn, packed=packed))
         for key in order:
             quiet()
             t0 = time.perf_counter()
