@@ -160,3 +160,23 @@ def test_reproduce_guard_rescales_another_seed_and_estimates_a_first_seed(tmp_pa
     shutil.rmtree(seed1)
     assert _first_iteration_too_long(spec, 1.0).startswith(
         "its iteration 0 should take 83.3 min here (one evaluation step timed on this machine")
+
+
+def test_the_dry_run_says_what_an_unfinished_run_from_another_machine_should_take_here(tmp_path, monkeypatch,
+                                                                                       capsys):
+    from mbrl_lib.experiments import reproduce
+
+    cfg = load_config("obstacles_multi_iter").to_dict()
+    n = int(cfg["num_iters"])
+    run = tmp_path / "obstacles_multi_iter" / "seed1"
+    (run / "checkpoints" / "000001").mkdir(parents=True)
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg))
+    (run / "run_info.json").write_text(json.dumps({"segments": [other_segment(0, 2, "Slow CPU")]}))
+    (run / "metrics.csv").write_text("iteration,eval_return,iter_seconds,wall_seconds,eval_seconds,eval_ep_len\n"
+                                     "0,-30,600,600,500,100\n1,-30,600,1200,500,100\n")   # 5 s per step there
+    monkeypatch.setattr(pace_module, "measure_eval_step_seconds", lambda cfg: 1.25)      # 4x faster here
+    assert reproduce.reproduce(tmp_path, only="obstacles_multi_iter", exact=True, dry_run=True) == 0
+    (line,) = capsys.readouterr().out.splitlines()
+    hours = (n - 2) * 600 / 3600
+    assert line.endswith(f"about {hours:.1f} h at the pace of its last (Slow CPU [avx2], 1 thread), "
+                         f"about {hours / 4:.1f} h here (one evaluation step timed here)")
