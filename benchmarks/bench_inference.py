@@ -45,7 +45,13 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_models import interleaved, mlp_flops  # noqa: E402
 
 import mbrl_lib.models.inference as inference  # noqa: E402
-from mbrl_lib.hardware import cpu_features, cpu_gemm_backend, cpu_model, native_bf16_matmul  # noqa: E402
+from mbrl_lib.hardware import (  # noqa: E402
+    cpu_features,
+    cpu_gemm_backend,
+    cpu_model,
+    keep_freed_memory,
+    native_bf16_matmul,
+)
 from mbrl_lib.models import DynamicsModel  # noqa: E402
 from mbrl_lib.models.inference import FusedInference, reference_next_states  # noqa: E402
 
@@ -159,6 +165,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"CPU: {cpu_model()} ({os.cpu_count()} logical cores; {flags})")
     print(f"torch {torch.__version__}, {args.threads} threads, "
           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset')}, load average {load[0]:.2f}")
+    # as planning does where it runs the oneDNN kernels: without it their fresh multi-MB outputs
+    # are page-faulted in at every call and the 10,000-row forwards measure malloc, not the
+    # kernels (24 against 9.6 ms on the AVX-512 EPYC; benchmarks/bench_allocator.py)
+    kept = keep_freed_memory() if cpu_gemm_backend() == "onednn" else False
+    print(f"freed memory kept in the process (hardware.keep_freed_memory): {'yes' if kept else 'no'}")
 
     rng = np.random.default_rng(0)
     obs_d = rng.normal(size=(5000, OBS)).astype(np.float32)

@@ -89,6 +89,49 @@ def cpu_gemm_backend() -> str:
     return "onednn" if cpu_vendor() == "AuthenticAMD" and "avx512f" in cpu_features() else "bmm"
 
 
+_KEEPS_FREED_MEMORY = False
+
+
+def keep_freed_memory() -> bool:
+    """Make glibc's malloc keep freed memory in the process, for the planning hot path.
+
+    oneDNN's linear (the float32 kernels on AMD CPUs with AVX-512) returns a fresh tensor per
+    call, a few MB at planning sizes. With glibc's default thresholds, blocks of that size are
+    handed back to the operating system when freed and page-faulted in again at the next call:
+    on the 2-core AVX-512 EPYC (2 threads, quiet) a 3 x 10,000-row forward took 24 ms that way
+    against 9.6 ms with freed memory kept, and planning had to cut its batches into blocks of
+    2,048 rows to stay out of the effect. With freed memory kept (this function: ``mallopt``
+    raising the mmap and trim thresholds to 1 GiB), planning hands oneDNN its batches whole
+    (:meth:`mbrl_lib.models.DynamicsModel.preferred_cpu_rows_per_call`): an MPC step for ten
+    episodes 10-11% faster there (``benchmarks/bench_allocator.py``), the same numbers to the
+    bit. The cost: the process keeps its peak heap instead of shrinking.
+
+    Process-wide, and so called only where it pays: when planning first asks the oneDNN kernels
+    for their batch size, not at import. Returns whether it applies (False off glibc, e.g.
+    macOS, where planning keeps its blocks of 2,048 rows); idempotent.
+    """
+    global _KEEPS_FREED_MEMORY
+    if _KEEPS_FREED_MEMORY:
+        return True
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return False
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return False
+    m_trim_threshold, m_mmap_threshold = -1, -3          # from glibc's malloc.h
+    ok = libc.mallopt(m_mmap_threshold, 1 << 30) == 1 and libc.mallopt(m_trim_threshold, 1 << 30) == 1
+    _KEEPS_FREED_MEMORY = bool(ok)
+    return _KEEPS_FREED_MEMORY
+
+
+def keeps_freed_memory() -> bool:
+    """Whether :func:`keep_freed_memory` applies in this process."""
+    return _KEEPS_FREED_MEMORY
+
+
 def native_bf16_matmul(device: str = "cpu") -> bool:
     """Whether bfloat16 matmuls run in hardware here (AMX or AVX512-BF16 on a CPU).
 
@@ -103,4 +146,4 @@ def native_bf16_matmul(device: str = "cpu") -> bool:
 
 
 __all__ = ["CPU_GEMM_BACKENDS", "CPU_GEMM_ENV", "MATMUL_FLAGS", "cpu_gemm_backend", "cpu_model", "cpu_features", "cpu_vendor",
-           "native_bf16_matmul"]
+           "keep_freed_memory", "keeps_freed_memory", "native_bf16_matmul"]

@@ -224,3 +224,13 @@ def test_int8_path_is_close_to_the_reference(activation, gaussian):
     assert torch.equal(m.predict_members(obs, act), fused(obs, act))
     twin = copy.deepcopy(m)
     assert torch.equal(twin.predict_members(obs, act), m.predict_members(obs, act))
+
+
+def test_keep_freed_memory_applies_on_glibc_and_is_idempotent():
+    import platform
+
+    from mbrl_lib.hardware import keep_freed_memory, keeps_freed_memory
+
+    on_glibc = platform.system() == "Linux" and platform.libc_ver()[0] == "glibc"
+    assert keep_freed_memory() is on_glibc and keep_freed_memory() is on_glibc
+    assert keeps_freed_memory() is on_glibc

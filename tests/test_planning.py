@@ -289,6 +289,38 @@ def test_chunked_imagination_equals_one_call():
         imagine_returns(model, task, s0, acts, chunk_size=0)
 
 
+def test_auto_blocks_follow_the_models_preference_with_the_same_returns(monkeypatch):
+    from mbrl_lib.envs import get_task
+    from mbrl_lib.hardware import keeps_freed_memory
+    from mbrl_lib.models import DynamicsModel
+    from mbrl_lib.models.inference import ONEDNN_ROWS_PER_CALL
+    from mbrl_lib.planning.imagination import CPU_CHUNK_SIZE
+
+    task = get_task("mbrl_lib/HalfCheetah-v0")
+    model = DynamicsModel(21, 6, ensemble_size=3, hidden_sizes=(32, 32), seed=0)
+    g = torch.Generator().manual_seed(0)
+    s0, acts = torch.randn(3, 21, generator=g), torch.rand(3, 1000, 2, 6, generator=g) * 2 - 1
+    rows = []
+    real = model.predict_members
+    monkeypatch.setattr(model, "predict_members", lambda o, a, **kw: rows.append(o.shape[1]) or real(o, a, **kw))
+    returns = {}
+    for backend in ("bmm", "onednn"):
+        if backend == "onednn" and not torch.backends.mkldnn.is_available():
+            continue
+        model.inference_backend = backend
+        rows.clear()
+        returns[backend] = imagine_returns(model, task, s0, acts)            # chunk_size="auto"
+        preferred = model.preferred_cpu_rows_per_call
+        if backend == "bmm":
+            assert preferred is None and max(rows) == CPU_CHUNK_SIZE         # blocks of 2,048 rows
+        elif keeps_freed_memory():                                          # oneDNN on glibc
+            assert preferred == ONEDNN_ROWS_PER_CALL and rows == [3000, 3000]   # the batch whole
+        torch.testing.assert_close(imagine_returns(model, task, s0, acts, chunk_size=None), returns[backend],
+                                   rtol=1e-6, atol=1e-4)
+    model.set_inference_dtype(torch.bfloat16)
+    assert model.preferred_cpu_rows_per_call is None                        # oneDNN is float32 only
+
+
 def test_imagination_argument_errors():
     model, task = point_mass(1, members=3), point_mass_task(1)
     s0, acts = torch.zeros(2, 2, dtype=torch.float64), torch.zeros(2, 4, 3, 1, dtype=torch.float64)

@@ -255,6 +255,13 @@ class DynamicsModel(nn.Module):
             raise ValueError("inference_backend 'onednn' needs a torch built with oneDNN (mkldnn)")
         self._engine.backend = backend
 
+    @property
+    def preferred_cpu_rows_per_call(self) -> int | None:
+        """Most rows per member a planner should hand one prediction on CPU, or None for no
+        preference (planning then uses its own block size); see
+        :meth:`~mbrl_lib.models.inference.FusedInference.preferred_rows_per_call`."""
+        return self._engine.preferred_rows_per_call()
+
     def inference_kernels(self, dtype: torch.dtype | None = None) -> str:
         """What a prediction in ``dtype`` (default: :attr:`inference_dtype`) multiplies with
         here: ``"int8"`` (fbgemm), ``"onednn"`` or ``"bmm"``."""

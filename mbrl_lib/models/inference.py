@@ -48,6 +48,12 @@ implementations of the same function live in this module, and the tests hold the
     only: bf16 bmm already runs on oneDNN, and per-member oneDNN calls tie it in bf16 (1.00x).
     On the AVX2-only EPYC the unpacked oneDNN linear was 1.1-1.2x
     slower than bmm, so elsewhere the bmm path stays;
+  - **freed memory kept in the process** where the oneDNN kernels run (glibc's malloc
+    thresholds raised, :func:`~mbrl_lib.hardware.keep_freed_memory`): oneDNN returns fresh
+    outputs, which glibc's defaults hand back to the system and page-fault in again at every
+    call (a 3 x 10,000-row forward: 24 against 9.6 ms). With it, planning passes whole batches
+    (:meth:`FusedInference.preferred_rows_per_call`): one MPC step for ten episodes 10-11%
+    faster than in blocks of 2,048 rows (``benchmarks/bench_allocator.py``);
   - **int8 hidden layers** (``torch.qint8``, CPU only): int8 weights, activations quantized
     to int8 at every call (fbgemm's dynamic quantization). On the 2-core AVX2 AMD EPYC,
     quiet, 2 threads: 3.38 against 3.62 ms for the fp32 fused forward at 3 x 1,000 rows
@@ -77,7 +83,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from mbrl_lib.hardware import cpu_gemm_backend
+from mbrl_lib.hardware import cpu_gemm_backend, keep_freed_memory
 from mbrl_lib.models.ensemble import ACTIVATIONS, EnsembleMLP, bound_logvar, split_factor
 from mbrl_lib.models.normalizer import Normalizer
 
@@ -88,6 +94,13 @@ INFERENCE_DTYPES = (torch.float32, torch.bfloat16, torch.qint8)
 
 ONEDNN_ACTIVATIONS = {"relu": "relu", "tanh": "tanh", "silu": "swish", "swish": "swish"}
 """The activations oneDNN fuses into its linear (others run in place after it)."""
+
+ONEDNN_ROWS_PER_CALL = 16384
+"""Rows per member a planner may hand the oneDNN kernels in one call where freed memory is
+kept (:meth:`FusedInference.preferred_rows_per_call`): ten episodes of 1,000 candidates in one
+call. Measured on the 2-core AVX-512 EPYC, quiet, 2 threads, one MPC step for ten episodes:
+random shooting 156-158 ms whole against 174-177 ms in blocks of 2,048 rows, CEM 620-624
+against 690-706; with glibc's default thresholds the whole batch was 1.9-2.1x slower instead."""
 
 
 def _pad16(n: int) -> int:
@@ -251,6 +264,19 @@ class FusedInference:
         # float32 only: bf16 bmm already runs on oneDNN, and per-member calls only tied it
         # there (1.00x, AVX-512 EPYC, quiet, 2 threads)
         return "onednn" if self.backend == "onednn" and on_cpu and dtype == torch.float32 else "bmm"
+
+    def preferred_rows_per_call(self) -> int | None:
+        """Most rows per member one call should get from a planner on CPU (None: no preference).
+
+        Where the float32 oneDNN kernels run, the process is first made to keep freed memory
+        (:func:`~mbrl_lib.hardware.keep_freed_memory`, glibc only): their fresh outputs then
+        cost no page faults, and :data:`ONEDNN_ROWS_PER_CALL` rows in one call run faster than
+        blocks (the row chunks above still bound each pass's activations). Done here, where
+        the planner asks, rather than by the applications, so that a notebook and ``mbrl run``
+        cut the same batches the same way (sampled predictions draw their noise per block)."""
+        if self.kernels() == "onednn" and keep_freed_memory():
+            return ONEDNN_ROWS_PER_CALL
+        return None
 
     def _float_terms(self) -> dict[str, Any]:
         """What every dtype keeps in float32: the input normalization (x * scale + shift), the

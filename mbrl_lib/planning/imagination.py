@@ -169,8 +169,10 @@ def imagine_returns(
             into blocks of whole candidates, each rolled over the whole horizon (one
             batched call per step per block): on CPUs the activations of a block then stay
             in cache, which is faster than one huge call (see benchmarks/bench_planning.py).
-            None: all P*K*num_particles rollouts at once; "auto": ``CPU_CHUNK_SIZE`` on
-            a CPU, None on other devices. Only the ts1 random stream depends on it.
+            None: all P*K*num_particles rollouts at once; "auto": on a CPU the model's
+            ``preferred_cpu_rows_per_call`` where it has one, else ``CPU_CHUNK_SIZE``; None on
+            other devices. Deterministic predictions do not depend on it; the random streams
+            of sampled ones (Gaussian noise, ts1's member draws) do, being drawn per block.
 
     Returns:
         (P, K) mean imagined return, in at least fp32 whatever dtype the model runs in.
@@ -196,7 +198,7 @@ def imagine_returns(
     starts = start_obs.repeat_interleave(K, dim=0)  # (P*K, obs_dim), candidate c = p*K + k
     seqs = actions.reshape(P * K, H, A)
     if chunk_size == "auto":
-        chunk_size = CPU_CHUNK_SIZE if start_obs.device.type == "cpu" else None
+        chunk_size = _auto_chunk_size(model, start_obs.device)
     if chunk_size is None or P * K * G <= chunk_size:
         out = _rollout_block(model, task, starts, seqs, E, G, propagation, sample, generator, discount)
     else:
@@ -207,6 +209,15 @@ def imagine_returns(
             for i in range(0, P * K, per_block)
         ])
     return out.reshape(P, K)
+
+
+def _auto_chunk_size(model: EnsembleModel, device: torch.device) -> int | None:
+    """``chunk_size="auto"``: one call on accelerators; on CPUs the model's preference where it
+    states one (``preferred_cpu_rows_per_call``, e.g. the oneDNN kernels with freed memory kept),
+    else :data:`CPU_CHUNK_SIZE`."""
+    if device.type != "cpu":
+        return None
+    return getattr(model, "preferred_cpu_rows_per_call", None) or CPU_CHUNK_SIZE
 
 
 def _rollout_block(
