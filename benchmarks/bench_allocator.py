@@ -100,12 +100,15 @@ def main(argv: list[str] | None = None) -> int:
     print("== allocator benchmark (planning with freed memory kept or not)")
     print(f"cpu: {cpu_model()} (flags: {' '.join(cpu_features())}), {THREADS} torch threads, "
           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset')}")
-    load0 = os.getloadavg()
-    print(f"load average at start: {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}")
+    sys.path.insert(0, str(Path(__file__).parent))
+    from bench_planning import others_running
+
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent.parent)}
     runs: dict[str, list[dict]] = {m: [] for m in MODES}
+    busy = []                     # other processes' runnable tasks just before each child
     for r in range(args.rounds):
         for mode in MODES[r % len(MODES):] + MODES[: r % len(MODES)]:
+            busy.append(others_running())
             done = subprocess.run([sys.executable, __file__, "--child", mode], env=env, capture_output=True,
                                   text=True, check=True)
             runs[mode].append(json.loads(done.stdout.strip().splitlines()[-1]))
@@ -125,9 +128,8 @@ def main(argv: list[str] | None = None) -> int:
     if first["kernels"] != "onednn":
         print("the fp32 kernels here are not oneDNN's: planning asks for no other block size, so the "
               "kept and blocks columns plan alike")
-    load1 = os.getloadavg()
-    print(f"load average at end: {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
-    if max(load0[0], load1[0]) > 0.5:
+    print(f"load: other runnable tasks before each child: median {statistics.median(busy):.2f}, max {max(busy):.2f}")
+    if statistics.median(busy) >= 0.5:
         print("WARNING: other work was running; the numbers are pessimistic")
     return 0
 

@@ -251,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
             gemm = max(gemms.values()) if gemms else None
             print(f"\n{E} members x {rows} rows{tag} ({flops / 1e9:.2f} GFLOP per call; medians of {args.rounds} rounds)")
             if gemm:
-                print(f"  machine fp32 GEMM limit: {gemm:.1f} GFLOP/s (the faster of "
+                print(f"  machine fp32 GEMM limit: {gemm:.1f} GFLOP/s (the fastest of "
                       + ", ".join(f"{k} {v:.1f}" for k, v in gemms.items()) + ")")
             for name, t in med.items():
                 if name.startswith("GEMM"):

@@ -69,7 +69,7 @@ def cpu_gemm_backend() -> str:
     runs its AVX2 code on AMD processors even where they have AVX-512, while oneDNN picks by the
     instruction-set flags. On an AMD EPYC with AVX-512 and AVX512-BF16 (family 26, 2026-12-24,
     one thread) a 4096x256 by 256x256 fp32 matmul ran at 118 GFLOP/s in MKL and 268 in oneDNN
-    (221 and 433 at two threads), and the 3-member cheetah forward 1.9-2.3x faster through
+    (221 and 433 at two threads, 550 on a weight packed ahead), and the 3-member cheetah forward 1.9-2.3x faster through
     oneDNN (``benchmarks/README.md``); on an AVX2-only EPYC
     oneDNN's unpacked linear was 1.1-1.2x *slower* than ``bmm``. So: ``onednn`` on AMD CPUs with
     AVX-512, ``bmm`` everywhere else (Intel's MKL uses its AVX-512 and AMX kernels; not

@@ -41,10 +41,11 @@ implementations of the same function live in this module, and the tests hold the
     per member ``torch.ops.mkldnn._linear_pointwise`` (x @ W^T + b, activation fused) on
     weights packed ahead by oneDNN, instead of the bmm path above. MKL, behind ``torch.bmm`` in
     float32, runs its AVX2 code on AMD processors; oneDNN uses their AVX-512. On the 2-core
-    AMD EPYC with AVX-512 and AVX512-BF16 (2026-12-24, quiet, 2 threads): 1.33 against 2.49
-    ms at 3 x 1,000 rows (1.87x), 10.8 against 24.4 ms at 3 x 10,000 (2.27x), 78% and 95% of
-    the machine's oneDNN GEMM rate (bmm: 42%); one MPC step 1.9-2.4x the straightforward
-    code's speed, against 1.1x through bmm. Packing the weights ahead pays 1.15-1.18x. float32
+    AMD EPYC with AVX-512 and AVX512-BF16 (2026-12-24, quiet, 2 threads): 1.24 against 2.33
+    ms at 3 x 1,000 rows (1.88x), 10.4 against 23.3 ms at 3 x 10,000 (2.25x), 66% and 81% of
+    the machine's best fp32 GEMM rate, oneDNN's on packed weights (bmm: 35-36%); one MPC step
+    2.0-2.6x the straightforward code's speed, against 1.1x through bmm. Packing the weights
+    ahead pays 1.15-1.16x. float32
     only: bf16 bmm already runs on oneDNN, and per-member oneDNN calls tie it in bf16 (1.00x).
     On the AVX2-only EPYC the unpacked oneDNN linear was 1.1-1.2x
     slower than bmm, so elsewhere the bmm path stays;
