@@ -31,7 +31,6 @@ import os
 import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 THREADS = 2
@@ -59,13 +58,8 @@ def child(mode: str) -> dict[str, float]:
 
     def median_seconds(fn, n: int) -> float:
         fn()
-        fn()
-        times = []
-        for _ in range(n):
-            t0 = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - t0)
-        return statistics.median(times)
+        fn()                                     # warm-up: weights packed, buffers allocated
+        return bp.median_time(fn, n)
 
     common = dict(num_sequences=bp.NUM_SEQUENCES, horizon=bp.HORIZON, act_low=task.act_low, act_high=task.act_high)
     out = {}
