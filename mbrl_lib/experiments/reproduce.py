@@ -220,7 +220,6 @@ def _pace(spec: RunSpec, state: str) -> str:
     the results folder measured (its own last iteration, or a finished seed of the same
     experiment), and where that was measured; empty when nothing was.
     """
-    import json
 
     from mbrl_lib.experiments.budget import estimate_collection_seconds, estimate_iteration_seconds
     from mbrl_lib.experiments.pace import PlanningPace, iteration_segment
@@ -229,7 +228,7 @@ def _pace(spec: RunSpec, state: str) -> str:
 
     def where(run: Path, whole: bool = False) -> str:
         """The machine of the run's last segment, or (``whole``) of every segment, in order."""
-        info = json.loads((run / "run_info.json").read_text()) if (run / "run_info.json").exists() else {}
+        info = RunFolder(run).read_info()
         segments = info.get("segments") or [info]
 
         def machine(seg: dict) -> str:
@@ -260,9 +259,9 @@ def _pace(spec: RunSpec, state: str) -> str:
                     f"at the pace of its last ({where(spec.out)})")
             if rows and cfg.algorithm == "mpc":
                 # made on another machine: what the same work should take here (pace.py)
-                info = json.loads((spec.out / "run_info.json").read_text()) if (spec.out / "run_info.json").exists() else {}
+                segment = iteration_segment(RunFolder(spec.out).read_info(), int(rows[-1]["iteration"]))
                 try:
-                    factor, _ = PlanningPace(cfg).factor(rows[-1], iteration_segment(info, int(rows[-1]["iteration"])))
+                    factor, _ = PlanningPace(cfg).factor(rows[-1], segment)
                 except RuntimeError:                # the probe could not plan here (a listing goes on)
                     factor = 1.0
                 if factor != 1.0:

@@ -126,12 +126,10 @@ def _first_iteration_too_long(spec: RunSpec, hours: float) -> str:
     same experiment (the slowest, its time rescaled to this machine where another made it,
     see :mod:`~mbrl_lib.experiments.pace`) or, for an MPC run with no seed measured yet, from
     one evaluation step timed here; with the budget's margin."""
-    import json
-
     from mbrl_lib.experiments.budget import SAFETY
     from mbrl_lib.experiments.pace import PlanningPace, iteration_segment
     from mbrl_lib.experiments.report import seed_runs
-    from mbrl_lib.experiments.run_folder import read_metrics
+    from mbrl_lib.experiments.run_folder import RunFolder, read_metrics
 
     cfg = load_spec_config(spec)
     pace = PlanningPace(cfg)
@@ -141,9 +139,7 @@ def _first_iteration_too_long(spec: RunSpec, hours: float) -> str:
             rows = read_metrics(other / "metrics.csv")
             if other == spec.out or not rows:
                 continue
-            info_path = other / "run_info.json"
-            info = json.loads(info_path.read_text()) if info_path.exists() else {}
-            factor, basis = pace.factor(rows[0], iteration_segment(info, 0))
+            factor, basis = pace.factor(rows[0], iteration_segment(RunFolder(other).read_info(), 0))
             seconds = float(rows[0]["iter_seconds"]) * factor
             measured.append((seconds, f"took {seconds / 60:.1f} min on {other}{basis}" if factor == 1.0
                              else f"should take {seconds / 60:.1f} min here, from {other}{basis}"))
