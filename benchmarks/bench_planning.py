@@ -13,7 +13,7 @@ What it measures (2 torch threads, set explicitly), as medians over interleaved 
   arrays converted to torch and back at every step, the reward in numpy per step, one
   episode at a time);
 * fp32 planning also with the other CPU kernels than the ones this CPU gets by default
-  (:func:`mbrl_lib.hardware.cpu_gemm_backend`: oneDNN on AMD CPUs with AVX-512, bmm/MKL
+  (:func:`mbrl_lib.hardware.cpu_gemm_backend`: oneDNN on AMD CPUs, bmm/MKL
   elsewhere), so that every machine shows whether its default is right;
 * the machine's fp32 and bf16 matmul throughput in the same run (fp32: the fastest of MKL's
   ``torch.mm`` and oneDNN's linear on the plain and on the packed weight, since MKL runs AVX2
@@ -267,7 +267,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="seconds to wait for quiet over the whole run (at most 60 s per call)")
     ap.add_argument("--episodes", type=int, nargs="+", default=[1, 10])
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
+    ap.add_argument("--threads", type=int, default=THREADS,
+                    help=f"torch threads (default {THREADS}; `mbrl run` experiments here use 1 per run)")
     args = ap.parse_args(argv)
+    if args.threads < 1:
+        ap.error(f"--threads must be at least 1, got {args.threads}")
+    torch.set_num_threads(args.threads)
     repeats = 3 if args.quick else args.repeats
     max_wait = 0.0 if args.quick else args.max_wait
 

@@ -45,6 +45,25 @@ def cpu_features() -> list[str]:
     return []
 
 
+def cpu_family_model() -> str:
+    """The CPU's family and model numbers as ``"family/model"`` (``"23/1"``; empty where unknown).
+
+    Virtual machines often report a bare model name (``AMD EPYC``) for CPUs that differ 9x in
+    planning speed: family 23 model 1 (2.0 GHz, AVX2 on 128-bit units) and family 26 (AVX-512)
+    both call themselves that on our hosts. The numbers tell them apart."""
+    fields = {}
+    for line in _cpuinfo().splitlines():
+        key, _, value = line.partition(":")
+        key = key.strip()
+        if key in ("cpu family", "model") and key not in fields:
+            fields[key] = value.strip()
+        if not line.strip() and fields:                 # the first processor's block is enough
+            break
+    if "cpu family" not in fields or "model" not in fields:
+        return ""
+    return f"{fields['cpu family']}/{fields['model']}"
+
+
 def cpu_vendor() -> str:
     """The CPU's vendor string (``GenuineIntel``, ``AuthenticAMD``; empty where unknown)."""
     for line in _cpuinfo().splitlines():
@@ -67,15 +86,24 @@ def cpu_gemm_backend() -> str:
     ``onednn``: per member, oneDNN's linear with bias and activation fused and the weights
     packed ahead (``torch.ops.mkldnn._linear_pointwise``). MKL picks its kernels by CPU vendor and
     runs its AVX2 code on AMD processors even where they have AVX-512, while oneDNN picks by the
-    instruction-set flags. On an AMD EPYC with AVX-512 and AVX512-BF16 (family 26, 2026-12-24,
-    one thread) a 4096x256 by 256x256 fp32 matmul ran at 118 GFLOP/s in MKL and 268 in oneDNN
-    (221 and 433 at two threads, 550 on a weight packed ahead), and the 3-member cheetah forward 1.9-2.3x faster through
-    oneDNN (``benchmarks/README.md``); on an AVX2-only EPYC
-    oneDNN's unpacked linear was 1.1-1.2x *slower* than ``bmm``. So: ``onednn`` on AMD CPUs with
-    AVX-512, ``bmm`` everywhere else (Intel's MKL uses its AVX-512 and AMX kernels; not
-    measured against oneDNN here). A fixed rule rather than a timing at start-up, so that the
-    same seed plans the same actions in every run on one machine. ``MBRL_CPU_GEMM=bmm`` or
-    ``=onednn`` overrides it (benchmarks time both).
+    instruction-set flags. Measured on two AMD EPYCs (``benchmarks/README.md``, quiet, one MPC
+    step of the cheetah, bmm against oneDNN):
+
+    * family 26 with AVX-512 and AVX512-BF16 (2026-12-24): a 4096x256 by 256x256 fp32 matmul at
+      118 GFLOP/s in MKL and 268 in oneDNN at one thread (221 and 433 at two, 550 on a weight
+      packed ahead); the 3-member cheetah forward 1.9-2.3x faster through oneDNN;
+    * family 23 model 1, AVX2 only (2026-12-24, a noisy host): oneDNN 1.10-1.18x faster in three
+      of the four planning cases at one thread and 1.04x slower in the fourth (random shooting,
+      one episode); at two threads 1.28-1.45x faster for CEM, 1.07-1.09x slower for random
+      shooting; faster summed over the four at either thread count.
+
+    (An earlier AVX2 EPYC, 2026-12-17, had oneDNN's *unpacked* linear 1.1-1.2x slower than
+    ``bmm``, measured before :func:`keep_freed_memory` existed, when oneDNN's fresh outputs were
+    page-faulted in at every call: 2.5x slower at 10,000 rows on the family-26 EPYC.) So:
+    ``onednn`` on AMD CPUs with AVX2, ``bmm`` everywhere else (Intel's MKL uses its AVX-512 and
+    AMX kernels; not measured against oneDNN here). A fixed rule rather than a timing at
+    start-up, so that the same seed plans the same actions in every run on one machine.
+    ``MBRL_CPU_GEMM=bmm`` or ``=onednn`` overrides it (benchmarks time both).
     """
     forced = os.environ.get(CPU_GEMM_ENV, "").strip().lower()
     if forced:
@@ -86,7 +114,7 @@ def cpu_gemm_backend() -> str:
 
     if not torch.backends.mkldnn.is_available():
         return "bmm"
-    return "onednn" if cpu_vendor() == "AuthenticAMD" and "avx512f" in cpu_features() else "bmm"
+    return "onednn" if cpu_vendor() == "AuthenticAMD" and "avx2" in cpu_features() else "bmm"
 
 
 _KEEPS_FREED_MEMORY = False
@@ -95,7 +123,7 @@ _KEEPS_FREED_MEMORY = False
 def keep_freed_memory() -> bool:
     """Make glibc's malloc keep freed memory in the process, for the planning hot path.
 
-    oneDNN's linear (the float32 kernels on AMD CPUs with AVX-512) returns a fresh tensor per
+    oneDNN's linear (the float32 kernels on AMD CPUs) returns a fresh tensor per
     call, a few MB at planning sizes. With glibc's default thresholds, blocks of that size are
     handed back to the operating system when freed and page-faulted in again at the next call:
     on the 2-core AVX-512 EPYC (2 threads, quiet) a 3 x 10,000-row forward took 24 ms that way
@@ -145,5 +173,6 @@ def native_bf16_matmul(device: str = "cpu") -> bool:
     return "amx_bf16" in feats or "avx512_bf16" in feats
 
 
-__all__ = ["CPU_GEMM_BACKENDS", "CPU_GEMM_ENV", "MATMUL_FLAGS", "cpu_gemm_backend", "cpu_model", "cpu_features", "cpu_vendor",
+__all__ = ["CPU_GEMM_BACKENDS", "CPU_GEMM_ENV", "MATMUL_FLAGS", "cpu_family_model", "cpu_gemm_backend", "cpu_model",
+           "cpu_features", "cpu_vendor",
            "keep_freed_memory", "keeps_freed_memory", "native_bf16_matmul"]

@@ -202,7 +202,7 @@ def test_int8_and_auto_planning_run_and_record_their_dtype(tmp_path, monkeypatch
 
     info = json.loads((tmp_path / "auto" / "run_info.json").read_text())
     assert [s["planning_dtype"] for s in info["segments"]] == [planning["dtype"]]
-    # the float32 kernels this CPU was given (oneDNN on AMD with AVX-512, else bmm)
+    # the float32 kernels this CPU was given (oneDNN on AMD CPUs, else bmm)
     from mbrl_lib.hardware import cpu_gemm_backend
 
     assert info["segments"][0]["cpu_gemm"] == ("int8" if planning["dtype"] == "int8" else cpu_gemm_backend())

@@ -180,7 +180,7 @@ def test_an_unpickled_engine_takes_the_kernels_of_its_machine(monkeypatch):
 
 
 def test_the_cpu_gemm_rule_and_its_override(monkeypatch):
-    # oneDNN where MKL would run AVX2 code on an AVX-512 CPU (AMD), bmm everywhere else
+    # oneDNN on AMD CPUs (where MKL runs its AVX2 code by vendor), bmm everywhere else
     import mbrl_lib.hardware as hw
 
     def cpu(vendor: str, flags: str) -> None:
@@ -191,6 +191,8 @@ def test_the_cpu_gemm_rule_and_its_override(monkeypatch):
     cpu("AuthenticAMD", "avx2 avx512f avx512_bf16")
     assert hw.cpu_vendor() == "AuthenticAMD" and hw.cpu_gemm_backend() == onednn
     cpu("AuthenticAMD", "avx2")
+    assert hw.cpu_gemm_backend() == onednn
+    cpu("AuthenticAMD", "avx")
     assert hw.cpu_gemm_backend() == "bmm"
     cpu("GenuineIntel", "avx2 avx512f amx_bf16")
     assert hw.cpu_gemm_backend() == "bmm"

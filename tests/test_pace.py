@@ -56,6 +56,26 @@ def test_an_iteration_made_on_this_machine_is_not_rescaled_and_not_probed():
     assert PlanningPace(cfg, probe=never).factor({"eval_seconds": 9, "eval_ep_len": 3}, seg) == (1.0, "")
 
 
+def test_cpus_of_one_name_are_told_apart_by_family_and_model(monkeypatch):
+    # two VMs that both say "AMD EPYC [avx2]" differed 3x in matmul speed
+    import mbrl_lib.hardware as hw
+
+    monkeypatch.setattr(hw, "_cpuinfo", lambda: (
+        "processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 23\nmodel\t\t: 1\n"
+        "model name\t: AMD EPYC\nflags\t\t: fpu avx2\n\n"
+        "processor\t: 1\ncpu family\t: 99\nmodel\t\t: 9\n"))
+    assert hw.cpu_family_model() == "23/1"                   # the first processor's, not "model name"
+    here = this_machine(1)
+    assert here == ("AMD EPYC (family 23/1)", ("avx2",), 1)
+    same = {"cpu": "AMD EPYC", "cpu_family_model": "23/1", "cpu_features": ["avx2"], "torch_threads": 1}
+    assert segment_machine(same) == here
+    assert segment_machine({**same, "cpu_family_model": "23/49"}) != here
+    old = {k: v for k, v in same.items() if k != "cpu_family_model"}   # recorded before the numbers
+    assert segment_machine(old) == ("AMD EPYC", ("avx2",), 1) != here
+    monkeypatch.setattr(hw, "_cpuinfo", lambda: "model name\t: X\n")
+    assert hw.cpu_family_model() == ""
+
+
 def test_an_iteration_from_another_machine_is_rescaled_by_one_evaluation_step():
     cfg = tiny()
     calls = []
@@ -124,14 +144,14 @@ def test_a_resumed_run_rescales_what_another_machine_measured(tmp_path, monkeypa
     monkeypatch.undo()
     # as if iteration 0 had been made on another machine, 1,000x faster at planning than this one
     info = json.loads((out / "run_info.json").read_text())
-    info["segments"][0].update(cpu="Fast CPU", cpu_features=["amx_bf16"])
+    info["segments"][0].update(cpu="Fast CPU", cpu_family_model="6/143", cpu_features=["amx_bf16"])
     (out / "run_info.json").write_text(json.dumps(info))
     step_there = recorded_eval_step_seconds(read_metrics(out / "metrics.csv")[0])
     monkeypatch.setattr(pace_module, "measure_eval_step_seconds", lambda cfg: 1000 * step_there)
     capsys.readouterr()
     assert len(run_experiment(tiny(), out, resume=True, hours=0.01)) == 1         # refused here
     err = capsys.readouterr().err
-    assert "stopped after iteration 0 of 2" in err and "rescaled by 1000.00" in err and "Fast CPU [amx_bf16]" in err
+    assert "stopped after iteration 0 of 2" in err and "rescaled by 1000.00" in err and "Fast CPU (family 6/143) [amx_bf16]" in err
     monkeypatch.undo()
     assert len(run_experiment(tiny(), out, resume=True)) == 2
 

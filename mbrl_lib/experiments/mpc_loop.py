@@ -240,8 +240,8 @@ def run_mpc(cfg: ExperimentConfig, folder: RunFolder, device: torch.device,
     algorithm = MPCWithAggregation(cfg, device)
     planning = planning_cost(cfg, algorithm.model, algorithm.task)
     planning["dtype"] = next(name for name, dt in _DTYPES.items() if dt == algorithm.inference_dtype)
-    # the kernels of the planning dtype here (int8, or oneDNN for float32 on AMD CPUs with
-    # AVX-512, else bmm)
+    # the kernels of the planning dtype here (int8, or oneDNN for float32 on AMD CPUs, else
+    # bmm)
     planning["cpu_gemm"] = algorithm.model.inference_kernels(algorithm.inference_dtype)
     if algorithm.dtype_timings_ms:
         planning["dtype_ms_per_model_call"] = algorithm.dtype_timings_ms

@@ -23,9 +23,13 @@ large share of an evaluation step (small planners on cheap tasks); the budget's 
 (:data:`~mbrl_lib.experiments.budget.SAFETY`) and the fact that such runs are short keep that
 harmless.
 
-A machine is the CPU model, its vector extensions and the number of torch threads, as each
-segment of ``run_info.json`` records them; the host name is not part of it (every one of our
-machines calls itself ``vm``). Runs other than MPC (SAC, MBPO) are not rescaled.
+A machine is the CPU model, its family and model numbers, its vector extensions and the number
+of torch threads, as each segment of ``run_info.json`` records them; the host name is not part
+of it (every one of our machines calls itself ``vm``). The numbers are there because the name
+is not enough: two virtual machines that both called themselves ``AMD EPYC [avx2]`` differed
+3x in fp32 matmul speed (family 23 model 1 at 2.0 GHz against a later one), and a segment
+recorded before the numbers were (2026-12-24) counts as another machine, so that its
+iteration times are rescaled by the probe rather than trusted. Runs other than MPC (SAC, MBPO) are not rescaled.
 """
 
 from __future__ import annotations
@@ -40,20 +44,25 @@ import torch
 from mbrl_lib.experiments.config import ExperimentConfig
 
 Machine = tuple[str, tuple[str, ...], int]
-"""(CPU model, its vector extensions, torch threads)."""
+"""(CPU model with its family and model numbers, its vector extensions, torch threads)."""
+
+
+def _cpu_name(model: str, family_model: str | None) -> str:
+    return f"{model} (family {family_model})" if family_model else model
 
 
 def this_machine(num_threads: int) -> Machine:
     """The machine this process runs on, with the torch threads a run would use."""
-    from mbrl_lib.hardware import cpu_features, cpu_model
+    from mbrl_lib.hardware import cpu_family_model, cpu_features, cpu_model
 
-    return (cpu_model(), tuple(cpu_features()), int(num_threads))
+    return (_cpu_name(cpu_model(), cpu_family_model()), tuple(cpu_features()), int(num_threads))
 
 
 def segment_machine(segment: dict[str, Any]) -> Machine | None:
     """The machine a run_info segment records (None where it lacks the fields)."""
     try:
-        return (str(segment["cpu"]), tuple(segment["cpu_features"]), int(segment["torch_threads"]))
+        return (_cpu_name(str(segment["cpu"]), segment.get("cpu_family_model")),
+                tuple(segment["cpu_features"]), int(segment["torch_threads"]))
     except (KeyError, TypeError, ValueError):
         return None
 

@@ -44,7 +44,7 @@ from typing import Any
 
 import torch
 
-from mbrl_lib.hardware import cpu_features, cpu_model
+from mbrl_lib.hardware import cpu_family_model, cpu_features, cpu_model
 
 METRIC_COLUMNS = [
     "iteration",
@@ -310,8 +310,8 @@ class RunFolder:
 
         info = self.read_info()
         segment = {
-            "command": command, **code, "cpu": cpu_model(), "cpu_features": cpu_features(),
-            "host": platform.node(), "torch_threads": torch.get_num_threads(), "device": device,
+            "command": command, **code, "cpu": cpu_model(), "cpu_family_model": cpu_family_model(),
+            "cpu_features": cpu_features(), "host": platform.node(), "torch_threads": torch.get_num_threads(), "device": device,
             "started": _now(), "ended": None, "start_iteration": start_iteration,
             "iterations_done": start_iteration, "budget_hours": budget_hours, "stopped": "running",
             "task_revision": task_revision,

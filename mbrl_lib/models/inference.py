@@ -37,18 +37,19 @@ implementations of the same function live in this module, and the tests hold the
     3 members on 2 threads would leave one thread idle a third of the time);
   - **bfloat16 ReLU on the int16 view** of the same bits (negative bf16 numbers are exactly
     the negative int16s): about 4x faster on CPU than torch's bf16 ``relu_``;
-  - **oneDNN kernels on AMD CPUs with AVX-512** (:func:`~mbrl_lib.hardware.cpu_gemm_backend`):
+  - **oneDNN kernels on AMD CPUs** (:func:`~mbrl_lib.hardware.cpu_gemm_backend`):
     per member ``torch.ops.mkldnn._linear_pointwise`` (x @ W^T + b, activation fused) on
     weights packed ahead by oneDNN, instead of the bmm path above. MKL, behind ``torch.bmm`` in
-    float32, runs its AVX2 code on AMD processors; oneDNN uses their AVX-512. On the 2-core
+    float32, runs its AVX2 code on AMD processors; oneDNN uses their AVX-512 where they have it. On the 2-core
     AMD EPYC with AVX-512 and AVX512-BF16 (2026-12-24, quiet, 2 threads): 1.24 against 2.33
     ms at 3 x 1,000 rows (1.88x), 10.4 against 23.3 ms at 3 x 10,000 (2.25x), 66% and 81% of
     the machine's best fp32 GEMM rate, oneDNN's on packed weights (bmm: 35-36%); one MPC step
     2.0-2.6x the straightforward code's speed, against 1.1x through bmm. Packing the weights
     ahead pays 1.15-1.16x. float32
     only: bf16 bmm already runs on oneDNN, and per-member oneDNN calls tie it in bf16 (1.00x).
-    On the AVX2-only EPYC the unpacked oneDNN linear was 1.1-1.2x
-    slower than bmm, so elsewhere the bmm path stays;
+    On an AVX2-only EPYC (family 23 model 1, 2026-12-24, one thread) one MPC step was
+    1.10-1.18x faster through oneDNN in three of the four planning cases and 1.04x slower in
+    the fourth; elsewhere (Intel) the bmm path stays;
   - **freed memory kept in the process** where the oneDNN kernels run (glibc's malloc
     thresholds raised, :func:`~mbrl_lib.hardware.keep_freed_memory`): oneDNN returns fresh
     outputs, which glibc's defaults hand back to the system and page-fault in again at every
