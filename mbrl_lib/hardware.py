@@ -95,7 +95,8 @@ def cpu_gemm_backend() -> str:
     * family 23 model 1, AVX2 only (2026-12-24, a noisy host): oneDNN 1.10-1.18x faster in three
       of the four planning cases at one thread and 1.04x slower in the fourth (random shooting,
       one episode); at two threads 1.28-1.45x faster for CEM, 1.07-1.09x slower for random
-      shooting; faster summed over the four at either thread count.
+      shooting; faster summed over the four at either thread count; with oneDNN the default,
+      at two threads: 1.03x, 0.99x, 1.35x, 1.45x (random shooting and CEM, 1 and 10 episodes).
 
     (An earlier AVX2 EPYC, 2026-12-17, had oneDNN's *unpacked* linear 1.1-1.2x slower than
     ``bmm``, measured before :func:`keep_freed_memory` existed, when oneDNN's fresh outputs were
