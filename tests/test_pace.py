@@ -1,6 +1,7 @@
 """Time estimates across machines: iterations measured elsewhere are rescaled by a probe here."""
 
 import json
+import shutil
 
 import pytest
 import torch
@@ -175,8 +176,6 @@ def test_reproduce_guard_rescales_another_seed_and_estimates_a_first_seed(tmp_pa
         f"its iteration 0 should take 100.0 min here, from {seed1} (measured on Slow CPU [avx2], 1 thread and "
         "rescaled by 10.00")
     # no seed measured: one evaluation step here, times the episode length (100 steps)
-    import shutil
-
     shutil.rmtree(seed1)
     assert _first_iteration_too_long(spec, 1.0).startswith(
         "its iteration 0 should take 83.3 min here (one evaluation step timed on this machine")
@@ -200,3 +199,14 @@ def test_the_dry_run_says_what_an_unfinished_run_from_another_machine_should_tak
     hours = (n - 2) * 600 / 3600
     assert line.endswith(f"about {hours:.1f} h at the pace of its last (Slow CPU [avx2], 1 thread), "
                          f"about {hours / 4:.1f} h here (one evaluation step timed here)")
+    # a seed not started yet: what the finished one took, and what that should take here
+    (run / "metrics.csv").write_text("iteration,eval_return,iter_seconds,wall_seconds,eval_seconds,eval_ep_len\n"
+                                     + "".join(f"{i},-30,600,{600 * (i + 1)},500,100\n" for i in range(n)))
+    shutil.rmtree(run / "checkpoints")
+    info = {"segments": [{**other_segment(0, n, "Slow CPU"), "cpu_family_model": "23/1"}]}
+    (run / "run_info.json").write_text(json.dumps(info))
+    assert reproduce.reproduce(tmp_path, only="obstacles_multi_iter", exact=True, seeds=(2,), dry_run=True) == 0
+    (line,) = capsys.readouterr().out.splitlines()
+    assert line.startswith("[missing]") and line.endswith(
+        f"# seed1 took {n / 6:.1f} h (Slow CPU (family 23/1) [avx2], 1 thread), about {n / 24:.1f} h here "
+        "(one evaluation step timed here)")

@@ -233,11 +233,24 @@ def _pace(spec: RunSpec, state: str) -> str:
 
         def machine(seg: dict) -> str:
             threads = seg.get("torch_threads")
-            # the flags beside the name: two "AMD EPYC"s differed 3x in planning speed (AVX2
-            # only against AVX-512, where fp32 runs on oneDNN)
+            # the numbers and flags beside the name: three "AMD EPYC"s differed up to 9x in
+            # planning speed (family 23 model 1 and a later AVX2 one, AVX-512 ones)
+            family = f" (family {seg['cpu_family_model']})" if seg.get("cpu_family_model") else ""
             flags = f" [{' '.join(seg['cpu_features'])}]" if seg.get("cpu_features") else ""
-            return f"{seg.get('cpu', 'machine not recorded')}{flags}, {threads} thread{'s' if threads != 1 else ''}"
+            return (f"{seg.get('cpu', 'machine not recorded')}{family}{flags}, "
+                    f"{threads} thread{'s' if threads != 1 else ''}")
         return "; then ".join(dict.fromkeys(machine(seg) for seg in (segments if whole else segments[-1:])))
+
+    def factor_here(run: Path, rows: list[dict]) -> float:
+        """How much longer the work of ``run``'s last iteration takes here (pace.py; 1.0 where
+        it was made here, or nothing tells)."""
+        if not rows or cfg.algorithm != "mpc":
+            return 1.0
+        segment = iteration_segment(RunFolder(run).read_info(), int(rows[-1]["iteration"]))
+        try:
+            return PlanningPace(cfg).factor(rows[-1], segment)[0]
+        except RuntimeError:                        # the probe could not plan here (a listing goes on)
+            return 1.0
 
     try:
         cfg = load_spec_config(spec)
@@ -257,21 +270,21 @@ def _pace(spec: RunSpec, state: str) -> str:
                 collected = f" (iteration {len(rows)}'s data is collected)"
             text = (f"  # {left} of {cfg.num_iters} iterations left{collected}: about {seconds / 3600:.1f} h "
                     f"at the pace of its last ({where(spec.out)})")
-            if rows and cfg.algorithm == "mpc":
-                # made on another machine: what the same work should take here (pace.py)
-                segment = iteration_segment(RunFolder(spec.out).read_info(), int(rows[-1]["iteration"]))
-                try:
-                    factor, _ = PlanningPace(cfg).factor(rows[-1], segment)
-                except RuntimeError:                # the probe could not plan here (a listing goes on)
-                    factor = 1.0
-                if factor != 1.0:
-                    text += f", about {seconds * factor / 3600:.1f} h here (one evaluation step timed here)"
+            # made on another machine: what the same work should take here (pace.py)
+            if (factor := factor_here(spec.out, rows)) != 1.0:
+                text += f", about {seconds * factor / 3600:.1f} h here (one evaluation step timed here)"
             return text
         if state == "missing":
             for other in seed_runs(spec.root, spec.label):
                 if other != spec.out and status(other, cfg.num_iters) == "done":
-                    hours = float(read_metrics(other / "metrics.csv")[-1]["wall_seconds"]) / 3600
-                    return f"  # {other.name} took {hours:.1f} h ({where(other, whole=True)})"
+                    rows = read_metrics(other / "metrics.csv")
+                    hours = float(rows[-1]["wall_seconds"]) / 3600
+                    text = f"  # {other.name} took {hours:.1f} h ({where(other, whole=True)})"
+                    # rescaled by its last iteration's machine (an approximation where the seed
+                    # moved between machines)
+                    if (factor := factor_here(other, rows)) != 1.0:
+                        text += f", about {hours * factor:.1f} h here (one evaluation step timed here)"
+                    return text
     except (OSError, ValueError, KeyError, IndexError):
         return ""                                   # a listing never fails on an odd folder
     return ""
