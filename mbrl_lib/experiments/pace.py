@@ -47,7 +47,8 @@ Machine = tuple[str, tuple[str, ...], int]
 """(CPU model with its family and model numbers, its vector extensions, torch threads)."""
 
 
-def _cpu_name(model: str, family_model: str | None) -> str:
+def cpu_name(model: str, family_model: str | None) -> str:
+    """The CPU's model name with its family and model numbers where recorded (``"AMD EPYC (family 23/1)"``)."""
     return f"{model} (family {family_model})" if family_model else model
 
 
@@ -55,13 +56,13 @@ def this_machine(num_threads: int) -> Machine:
     """The machine this process runs on, with the torch threads a run would use."""
     from mbrl_lib.hardware import cpu_family_model, cpu_features, cpu_model
 
-    return (_cpu_name(cpu_model(), cpu_family_model()), tuple(cpu_features()), int(num_threads))
+    return (cpu_name(cpu_model(), cpu_family_model()), tuple(cpu_features()), int(num_threads))
 
 
 def segment_machine(segment: dict[str, Any]) -> Machine | None:
     """The machine a run_info segment records (None where it lacks the fields)."""
     try:
-        return (_cpu_name(str(segment["cpu"]), segment.get("cpu_family_model")),
+        return (cpu_name(str(segment["cpu"]), segment.get("cpu_family_model")),
                 tuple(segment["cpu_features"]), int(segment["torch_threads"]))
     except (KeyError, TypeError, ValueError):
         return None
@@ -186,5 +187,5 @@ class PlanningPace:
         return steps * self.probe_seconds()
 
 
-__all__ = ["Machine", "PlanningPace", "describe", "iteration_segment", "measure_eval_step_seconds",
+__all__ = ["Machine", "PlanningPace", "cpu_name", "describe", "iteration_segment", "measure_eval_step_seconds",
            "recorded_eval_step_seconds", "segment_machine", "this_machine"]

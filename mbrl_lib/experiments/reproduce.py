@@ -222,7 +222,7 @@ def _pace(spec: RunSpec, state: str) -> str:
     """
 
     from mbrl_lib.experiments.budget import estimate_collection_seconds, estimate_iteration_seconds
-    from mbrl_lib.experiments.pace import PlanningPace, iteration_segment
+    from mbrl_lib.experiments.pace import PlanningPace, cpu_name, iteration_segment
     from mbrl_lib.experiments.report import made_on_previous_task, seed_runs
     from mbrl_lib.experiments.run_folder import COLLECTED_SUFFIX, RunFolder, read_metrics
 
@@ -235,10 +235,9 @@ def _pace(spec: RunSpec, state: str) -> str:
             threads = seg.get("torch_threads")
             # the numbers and flags beside the name: three "AMD EPYC"s differed up to 9x in
             # planning speed (family 23 model 1 and a later AVX2 one, AVX-512 ones)
-            family = f" (family {seg['cpu_family_model']})" if seg.get("cpu_family_model") else ""
+            cpu = cpu_name(seg.get("cpu", "machine not recorded"), seg.get("cpu_family_model"))
             flags = f" [{' '.join(seg['cpu_features'])}]" if seg.get("cpu_features") else ""
-            return (f"{seg.get('cpu', 'machine not recorded')}{family}{flags}, "
-                    f"{threads} thread{'s' if threads != 1 else ''}")
+            return f"{cpu}{flags}, {threads} thread{'s' if threads != 1 else ''}"
         return "; then ".join(dict.fromkeys(machine(seg) for seg in (segments if whole else segments[-1:])))
 
     def factor_here(run: Path, rows: list[dict]) -> float:
