@@ -1,6 +1,7 @@
 """Time estimates across machines: iterations measured elsewhere are rescaled by a probe here."""
 
 import json
+import math
 import shutil
 
 import pytest
@@ -143,16 +144,22 @@ def test_a_resumed_run_rescales_what_another_machine_measured(tmp_path, monkeypa
     monkeypatch.setattr(pace_module, "measure_eval_step_seconds", lambda cfg: 1e-3)
     assert len(run_experiment(tiny(), out, hours=1.0)) == 1
     monkeypatch.undo()
-    # as if iteration 0 had been made on another machine, 1,000x faster at planning than this one
+    # as if iteration 0 had been made on another machine, at least 1,000x faster at planning than
+    # this one: enough that iteration 1's data collection, rescaled, takes twice the 36 s budget
+    # below however fast this machine made iteration 0 (unscaled it would fit many times over)
     info = json.loads((out / "run_info.json").read_text())
     info["segments"][0].update(cpu="Fast CPU", cpu_family_model="6/143", cpu_features=["amx_bf16"])
     (out / "run_info.json").write_text(json.dumps(info))
-    step_there = recorded_eval_step_seconds(read_metrics(out / "metrics.csv")[0])
-    monkeypatch.setattr(pace_module, "measure_eval_step_seconds", lambda cfg: 1000 * step_there)
+    rows = read_metrics(out / "metrics.csv")
+    budget_seconds = 0.01 * 3600
+    factor = max(1000, math.ceil(2 * budget_seconds / budget_module.estimate_collection_seconds(tiny(), rows)))
+    step_there = recorded_eval_step_seconds(rows[0])
+    monkeypatch.setattr(pace_module, "measure_eval_step_seconds", lambda cfg: factor * step_there)
     capsys.readouterr()
-    assert len(run_experiment(tiny(), out, resume=True, hours=0.01)) == 1         # refused here
+    assert len(run_experiment(tiny(), out, resume=True, hours=budget_seconds / 3600)) == 1   # refused here
     err = capsys.readouterr().err
-    assert "stopped after iteration 0 of 2" in err and "rescaled by 1000.00" in err and "Fast CPU (family 6/143) [amx_bf16]" in err
+    assert "stopped after iteration 0 of 2" in err and f"rescaled by {factor:.2f}" in err
+    assert "Fast CPU (family 6/143) [amx_bf16]" in err
     monkeypatch.undo()
     assert len(run_experiment(tiny(), out, resume=True)) == 2
 
