@@ -151,12 +151,12 @@ def test_a_resumed_run_rescales_what_another_machine_measured(tmp_path, monkeypa
     info["segments"][0].update(cpu="Fast CPU", cpu_family_model="6/143", cpu_features=["amx_bf16"])
     (out / "run_info.json").write_text(json.dumps(info))
     rows = read_metrics(out / "metrics.csv")
-    budget_seconds = 0.01 * 3600
-    factor = max(1000, math.ceil(2 * budget_seconds / budget_module.estimate_collection_seconds(tiny(), rows)))
+    hours = 0.01
+    factor = max(1000, math.ceil(2 * hours * 3600 / budget_module.estimate_collection_seconds(tiny(), rows)))
     step_there = recorded_eval_step_seconds(rows[0])
     monkeypatch.setattr(pace_module, "measure_eval_step_seconds", lambda cfg: factor * step_there)
     capsys.readouterr()
-    assert len(run_experiment(tiny(), out, resume=True, hours=budget_seconds / 3600)) == 1   # refused here
+    assert len(run_experiment(tiny(), out, resume=True, hours=hours)) == 1   # refused here
     err = capsys.readouterr().err
     assert "stopped after iteration 0 of 2" in err and f"rescaled by {factor:.2f}" in err
     assert "Fast CPU (family 6/143) [amx_bf16]" in err
