@@ -550,3 +550,64 @@ def test_obstacle_true_dynamics_equal_env_step_on_random_transitions():
     pred = ObstacleDynamics().predict_members(o[None], a[None])[0]
     assert pred.dtype == torch.float32
     assert torch.equal(pred, n)
+
+
+#: link masses (kg) of the assignment's arm, every geom at MuJoCo's default density 1000
+ASSIGNMENT_LINK_MASSES = {
+    "r_shoulder_pan_link": 24.31, "r_shoulder_lift_link": 10.47, "r_upper_arm_roll_link": 0.285,
+    "r_upper_arm_link": 5.43, "r_elbow_flex_link": 1.357, "r_forearm_roll_link": 0.285,
+    "r_forearm_link": 2.809, "r_wrist_flex_link": 0.0168, "r_wrist_roll_link": 2.145,
+}
+
+
+def _pusher_chain_at_density_1000() -> mujoco.MjModel:
+    """The same chain compiled a second way: pusher.xml's text with its default density
+    replaced, the gripper and object bodies cut, and the fingertip sphere written into the XML;
+    its masses and inertias come from MuJoCo's XML compiler, not from our MjSpec edits."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(PUSHER_XML).getroot()
+    root.find("default/geom").set("density", "1000")
+    world = root.find("worldbody")
+    for body in list(world.findall("body")):
+        if body.get("name") in ("object", "goal"):
+            world.remove(body)
+    wrist = root.find(".//body[@name='r_wrist_roll_link']")
+    for child in list(wrist):
+        if child.tag in ("geom", "body"):
+            wrist.remove(child)
+    ET.SubElement(wrist, "geom", type="sphere", size="0.08", pos="0.03 0 0")
+    for actuators in root.findall("actuator"):
+        for motor in list(actuators):
+            if motor.get("joint") not in ARM_JOINTS:
+                actuators.remove(motor)
+    return mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
+
+
+def test_reacher_masses_and_inertias_are_the_assignments():
+    m = gym.make("mbrl_lib/Reacher7DOF-v0").unwrapped.model
+    reference = _pusher_chain_at_density_1000()
+    for name, mass in ASSIGNMENT_LINK_MASSES.items():
+        assert m.body(name).mass[0] == pytest.approx(mass, rel=0.01), name
+        np.testing.assert_allclose(m.body(name).inertia, reference.body(name).inertia, rtol=0.01, err_msg=name)
+        np.testing.assert_allclose(m.body(name).ipos, reference.body(name).ipos, atol=1e-9, err_msg=name)
+    # revision 2's arm (pusher.xml's density 300) would be 0.3x: the check can tell them apart
+    assert m.body("r_shoulder_pan_link").mass[0] > 3 * 7.29
+
+
+def test_reacher_contact_solver_and_actuator_fields():
+    m = gym.make("mbrl_lib/Reacher7DOF-v0").unwrapped.model
+    for name in ("table", "fingertip"):
+        g = m.geom(name)
+        np.testing.assert_allclose(g.friction, [0.8, 0.1, 0.1])
+        assert g.margin[0] == pytest.approx(0.002) and g.condim[0] == 1
+        np.testing.assert_allclose(g.solref, [0.02, 1.0])
+        np.testing.assert_allclose(g.solimp, [0.9, 0.95, 0.001, 0.5, 2.0])
+    np.testing.assert_array_equal(m.dof_frictionloss, 0.0)
+    assert (m.actuator_biastype == mujoco.mjtBias.mjBIAS_NONE).all()
+    assert (m.actuator_dyntype == mujoco.mjtDyn.mjDYN_NONE).all()
+    assert (m.actuator_gaintype == mujoco.mjtGain.mjGAIN_FIXED).all()
+    assert m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and m.opt.impratio == 1.0
+    assert m.opt.tolerance == pytest.approx(1e-8) and m.opt.jacobian == mujoco.mjtJacobian.mjJAC_AUTO
+    assert m.opt.solver == mujoco.mjtSolver.mjSOL_NEWTON
+    assert envs.task_revision("mbrl_lib/Reacher7DOF-v0") == 3

@@ -58,8 +58,8 @@ ENV_IDS: tuple[str, ...] = tuple(_REGISTRATIONS)
 
 TASK_REVISIONS: dict[str, int] = {
     "mbrl_lib/Obstacles-v0": 2,
-    "mbrl_lib/Reacher7DOF-v0": 2,
-    "mbrl_lib/Reacher7DOFRandomTarget-v0": 2,
+    "mbrl_lib/Reacher7DOF-v0": 3,
+    "mbrl_lib/Reacher7DOFRandomTarget-v0": 3,
     "mbrl_lib/HalfCheetah-v0": 1,
 }
 """The definition of each of our tasks, counted up whenever a change makes old returns
@@ -69,7 +69,10 @@ Revision 2 (both made faithful to the second assignment): Obstacles-v0 starts in
 assignment's region x in [-0.99, 0.59], y in [0.26, 0.99] (revision 1: a corner of it,
 x in [-0.95, -0.5], y in [0.5, 0.95]); Reacher7DOF-v0 is the assignment's arm (pusher.xml's
 chain, frame skip 2, fixed target (0.1, 0.1, 0.1), zero start pose), where revision 1 was a
-model written for this library (frame skip 5, random target, noisy start)."""
+model written for this library (frame skip 5, random target, noisy start).
+
+Revision 3: Reacher7DOF-v0 weighs what the assignment's arm weighs (every geom at MuJoCo's
+default density 1000, where revision 2 kept pusher.xml's 300: links and inertias 0.3x)."""
 
 
 def task_revision(env_id: str) -> int:

@@ -25,6 +25,23 @@ reacher (:func:`build_model` lists every change). Facts of the task:
   to -250); ``target="random"`` (id ``mbrl_lib/Reacher7DOFRandomTarget-v0``) keeps the drawn
   target instead.
 
+* mass: every arm geom at density 1000 kg/m^3 (:data:`GEOM_DENSITY`, MuJoCo's default, which
+  the assignment's arm leaves in force), with masses and inertias computed from the geoms.
+  Compiled link masses in kg: shoulder pan 24.31, shoulder lift 10.47, upper arm roll 0.285,
+  upper arm 5.43, elbow flex 1.357, forearm roll 0.285, forearm 2.809, wrist flex 0.0168,
+  wrist roll 2.145 (with the fingertip sphere). Task revision 2 kept ``pusher.xml``'s density
+  of 300, an arm 0.3x as heavy.
+
+Compiled fields that shape the dynamics and come from ``pusher.xml`` or MuJoCo's defaults,
+read back from the model (``tests/test_envs.py`` pins them): geom friction ``(0.8, 0.1, 0.1)``,
+margin 0.002, condim 1 (frictionless normal contact, so the friction values never act),
+solref ``(0.02, 1)`` and solimp ``(0.9, 0.95, 0.001, 0.5, 2)`` on the fingertip and the table;
+no dof frictionloss; plain motors (gain type fixed, no bias, no activation dynamics);
+options cone pyramidal, impratio 1, tolerance 1e-8, jacobian auto, Newton solver; geom sizes
+and positions as in ``pusher.xml``. The assignment's own model file is not in this
+repository: these fields are kept as the shared asset has them, and they are the ones to check
+first if the arm is ever compared against that file again.
+
 One difference is kept on purpose: MuJoCo computes site positions at the start of a physics
 step, so after ``mj_step`` they are one physics step (0.01 s) behind qpos. Here they are
 recomputed (``mj_kinematics``) so that the fingertip in an observation belongs to the joint
@@ -61,6 +78,11 @@ DAMPING: dict[str, float] = {"r_shoulder_pan_joint": 2.0, "r_shoulder_lift_joint
 GEAR: dict[str, float] = {"r_shoulder_pan_joint": 20.0}
 """Motor gear where it is not 10."""
 TABLE_Z: float = -0.425
+GEOM_DENSITY: float = 1000.0
+"""kg/m^3 of every arm geom. The assignment's arm sets no density, so MuJoCo's default of 1000
+applies; ``pusher.xml``'s default class sets 300, which made every link (and its inertia)
+0.3x the assignment's until task revision 3. Masses and inertias follow from the geoms
+(``inertiafromgeom``), so this one number sets them all."""
 
 _CAMERA = {
     "distance": 1.9,
@@ -98,11 +120,12 @@ def build_model(width: int = 480, height: int = 480) -> mujoco.MjModel:
         motor.gear[0] = GEAR.get(motor.target, 10.0)
     for geom in spec.geoms:
         geom.contype = geom.conaffinity = 0
+        geom.density = GEOM_DENSITY      # pusher.xml's default class says 300 (see GEOM_DENSITY)
     table = spec.geom("table")
     table.pos = [table.pos[0], table.pos[1], TABLE_Z]
     table.contype = table.conaffinity = 1
     wrist.add_geom(name="fingertip", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.08, 0, 0],
-                   pos=[0.03, 0.0, 0.0], contype=1, conaffinity=1, rgba=[0.85, 0.35, 0.2, 1.0])
+                   pos=[0.03, 0.0, 0.0], contype=1, conaffinity=1, density=GEOM_DENSITY, rgba=[0.85, 0.35, 0.2, 1.0])
     wrist.add_site(name="finger", pos=[0.0, 0.0, 0.0], size=[0.01, 0, 0])
     spec.worldbody.add_site(name="target", pos=list(FIXED_TARGET), size=[0.04, 0, 0],
                             rgba=[0.1, 0.7, 0.2, 1.0])
