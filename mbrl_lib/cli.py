@@ -207,40 +207,55 @@ def main(argv: list[str] | None = None) -> int:
     args.command_line = shlex.join(["mbrl", *argv])
     from mbrl_lib.errors import NumericalError
     from mbrl_lib.experiments.config import ConfigError
-    from mbrl_lib.experiments.run_folder import CheckpointError
+    from mbrl_lib.experiments.run_folder import CheckpointError, StorageError
+    from mbrl_lib.experiments.run_lock import RunLocked
+    from mbrl_lib.experiments.signals import graceful_stop
 
     try:
-        if args.command == "run":
-            return _run(args)
-        if args.command == "plot":
-            return _plot(args)
-        if args.command == "report":
-            return _report(args)
-        if args.command == "reproduce":
-            from mbrl_lib.experiments.reproduce import reproduce
-
-            seeds = tuple(int(x) for x in args.seeds.split(","))
-            return reproduce(args.results, args.only, seeds, args.dry_run, tuple(args.overrides), args.hours,
-                             args.engine, args.address, args.cpus_per_run, args.beyond, args.exact)
-        if args.command == "sweep":
-            return _sweep(args)
-        if args.command == "configs":
-            from mbrl_lib.experiments.config import shipped_configs
-
-            print("\n".join(shipped_configs()))
-            return 0
-    except (ConfigError, FileNotFoundError, FileExistsError, CheckpointError) as err:
+        with graceful_stop():    # SIGTERM and SIGINT: stop at a safe point, keep the checkpoint
+            return _command(args)
+    except (ConfigError, FileNotFoundError, FileExistsError, CheckpointError, RunLocked, StorageError) as err:
         # what the user can fix: one line, no traceback (anything else is a bug: traceback)
         print(f"mbrl {args.command}: error: {err}", file=sys.stderr)
         return 2
     except NumericalError as err:
         print(f"mbrl {args.command}: stopped: {err}", file=sys.stderr)
         return 3
-    except KeyboardInterrupt:
-        folder = getattr(args, "run_folder", None)
-        hint = f"mbrl run --resume {folder}" if folder else "mbrl reproduce (it resumes unfinished runs)"
-        print(f"\ninterrupted: continue with  {hint}", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as err:       # Ctrl-C, or signals.Stopped (SIGTERM, SIGINT)
+        folder = getattr(err, "run_folder", None) or getattr(args, "run_folder", None)
+        what = f"stopped by {err.name}" if hasattr(err, "name") else "interrupted"
+        hints = [f"mbrl run --resume {folder}"] if folder else []
+        if args.command == "reproduce":
+            hints.append("mbrl reproduce (it resumes unfinished runs)")
+        elif args.command == "sweep":
+            hints.append("the same mbrl sweep command (it resumes unfinished runs)")
+        where = f" ({folder} keeps its last verified checkpoint)" if folder else ""
+        print(f"\nmbrl {args.command}: {what}{where}; continue with: {' or '.join(hints) or 'the same command'}",
+              file=sys.stderr)
+        return getattr(err, "exit_code", 130)
+
+
+def _command(args) -> int:
+    """Run the chosen subcommand; its errors are turned into exit codes by :func:`main`."""
+    if args.command == "run":
+        return _run(args)
+    if args.command == "plot":
+        return _plot(args)
+    if args.command == "report":
+        return _report(args)
+    if args.command == "reproduce":
+        from mbrl_lib.experiments.reproduce import reproduce
+
+        seeds = tuple(int(x) for x in args.seeds.split(","))
+        return reproduce(args.results, args.only, seeds, args.dry_run, tuple(args.overrides), args.hours,
+                         args.engine, args.address, args.cpus_per_run, args.beyond, args.exact)
+    if args.command == "sweep":
+        return _sweep(args)
+    if args.command == "configs":
+        from mbrl_lib.experiments.config import shipped_configs
+
+        print("\n".join(shipped_configs()))
+        return 0
     return 1
 
 

@@ -65,14 +65,15 @@ DRIVER = textwrap.dedent('''
         for mod in (mpc_loop, mbpo_loop):
             mod.evaluate = after_iterations(1, lambda *a, **k: die())(mod.evaluate)
     elif point == "inside_checkpoint_write":
-        real_save = torch.save
-        def half_written(obj, f, *a, **k):
-            if "000001" in str(f):
-                with open(f, "wb") as out:
-                    out.write(b"PK\\x03\\x04 half a file")
+        # state.pt is serialized in memory, then written with Path.write_bytes
+        real_write_bytes = run_folder.Path.write_bytes
+        def half_written(path, data):
+            if "000001" in str(path) and path.name == "state.pt":
+                with open(path, "wb") as out:
+                    out.write(bytes(data)[: len(data) // 2])
                 die()
-            return real_save(obj, f, *a, **k)
-        run_folder.torch.save = half_written
+            return real_write_bytes(path, data)
+        run_folder.Path.write_bytes = half_written
     elif point == "before_publish":
         real_rename = os.rename
         def killed_rename(src, dst):

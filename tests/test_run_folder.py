@@ -9,6 +9,7 @@ from mbrl_lib.experiments import budget as budget_module
 from mbrl_lib.experiments import load_config, reproduce, run_experiment
 from mbrl_lib.experiments.budget import estimate_collection_seconds, estimate_iteration_seconds
 from mbrl_lib.experiments.run_folder import CheckpointError, RunFolder, read_metrics
+from mbrl_lib.experiments.run_lock import LOCK_FILE
 
 TINY = [
     "initial_batch_size=200", "batch_size=40", "num_agent_train_steps_per_iter=5", "hidden_size=16",
@@ -139,7 +140,8 @@ def test_run_info_is_written_at_the_start(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         run_experiment(tiny(), tmp_path / "run", command="mbrl run first")
     info = json.loads((tmp_path / "run" / "run_info.json").read_text())
-    assert info["command"] == "mbrl run first" and info["segments"][0]["stopped"] == "interrupted"
+    assert info["command"] == "mbrl run first" and info["segments"][0]["stopped"] == "signal"
+    assert info["segments"][0]["signal"] == "SIGINT"   # a plain KeyboardInterrupt is Ctrl-C
     assert info["config_sha256"]
     monkeypatch.undo()
     # no checkpoint yet: resume starts from iteration 0 and keeps the original command
@@ -197,7 +199,10 @@ def test_a_new_run_never_writes_into_a_folder_that_holds_one(tmp_path, present):
     (out / present).write_text("kept\n")
     with pytest.raises(FileExistsError, match=f"holds a run .*{present}.*--resume .*fresh folder"):
         run_experiment(tiny(1), out)
-    assert (out / present).read_text() == "kept\n" and sorted(p.name for p in out.iterdir()) == [present]
+    assert (out / present).read_text() == "kept\n"
+    # nothing else was written; the lock file the refused run held is left empty
+    assert sorted(p.name for p in out.iterdir()) == sorted([present, LOCK_FILE])
+    assert (out / LOCK_FILE).read_text() == ""
 
 
 def budget_stopped_run(tmp_path, monkeypatch):

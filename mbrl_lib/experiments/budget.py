@@ -10,10 +10,10 @@ a run can also stop between them (see :mod:`mbrl_lib.experiments.skeleton`).
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from mbrl_lib.experiments import clock
 from mbrl_lib.experiments.config import ExperimentConfig
 
 SAFETY = 1.15
@@ -25,7 +25,7 @@ class Budget:
     """Wall-clock budget of one invocation; the loops ask it before starting an iteration."""
 
     hours: float | None = None
-    started: float = field(default_factory=time.monotonic)
+    started: float = field(default_factory=clock.now)
     stopped_before: int | None = None
     """The iteration it refused to start or to finish (None while it has refused none)."""
     stopped_after_collection: int | None = None
@@ -38,7 +38,7 @@ class Budget:
     """Seconds the first iteration should take here while none is finished (None: unknown)."""
 
     def left_seconds(self) -> float:
-        return float("inf") if self.hours is None else self.hours * 3600 - (time.monotonic() - self.started)
+        return float("inf") if self.hours is None else self.hours * 3600 - (clock.now() - self.started)
 
     def allows(self, cfg: ExperimentConfig, iteration: int, rows: list[dict], part: str = "whole") -> bool:
         """Whether iteration ``iteration`` (``part``: ``whole``, or its ``collect`` or ``rest``

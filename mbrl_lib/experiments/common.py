@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -11,6 +10,7 @@ import numpy as np
 import torch
 
 from mbrl_lib.data import collect_episodes, make_vector_env
+from mbrl_lib.experiments import clock
 from mbrl_lib.experiments.config import ConfigError, ExperimentConfig
 
 # Purposes of the per-iteration random streams: each (seed, iteration, purpose) gets its own,
@@ -79,7 +79,7 @@ def evaluate(cfg: ExperimentConfig, policy, iteration: int, progress: bool) -> E
     n = cfg.num_eval_trajectories
     if n == 0:
         return EvalResult(float("nan"), float("nan"), float("nan"), np.zeros(0))
-    started = time.perf_counter()
+    started = clock.now()
     env = make_env(cfg, min(cfg.num_envs, n))
     try:
         res = collect_episodes(
@@ -90,18 +90,21 @@ def evaluate(cfg: ExperimentConfig, policy, iteration: int, progress: bool) -> E
         env.close()
     return EvalResult(
         float(res.episode_returns.mean()), float(res.episode_returns.std()),
-        float(res.episode_lengths.mean()), res.episode_returns, time.perf_counter() - started,
+        float(res.episode_lengths.mean()), res.episode_returns, clock.now() - started,
     )
 
 
 class Stopwatch:
+    """Seconds since it was made, plus ``already``; time the process spent stopped (SIGSTOP)
+    is left out (:mod:`mbrl_lib.experiments.clock`)."""
+
     def __init__(self, already: float = 0.0) -> None:
         self.already = already
-        self.start = time.perf_counter()
+        self.start = clock.now()
 
     @property
     def total(self) -> float:
-        return self.already + time.perf_counter() - self.start
+        return self.already + clock.now() - self.start
 
 
 def metrics_row(**values: Any) -> dict[str, Any]:

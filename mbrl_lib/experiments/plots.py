@@ -21,11 +21,14 @@ LABELS = {
 def _label_of(run_dir: Path) -> str:
     import yaml
 
+    from mbrl_lib.experiments.run_lock import holder
+
+    under_way = ", under way" if holder(run_dir) is not None else ""   # read without waiting
     cfg_path = run_dir / "config.yaml"
     if cfg_path.exists():
         cfg = yaml.safe_load(cfg_path.read_text())
-        return f"{cfg.get('name', run_dir.name)} (seed {cfg.get('seed')})"
-    return run_dir.name
+        return f"{cfg.get('name', run_dir.name)} (seed {cfg.get('seed')}{under_way})"
+    return run_dir.name + (" (under way)" if under_way else "")
 
 
 def plot_runs(
@@ -96,6 +99,23 @@ def plot_model_loss(run_dirs: Sequence[str | Path], labels: Sequence[str] | None
     return ax
 
 
+def _save_png(fig, path: Path) -> None:
+    """Write the figure to a temporary file, then rename it over ``path``: a full disk leaves
+    the previous plot whole and no temporary file behind."""
+    import os
+
+    from mbrl_lib.experiments.run_folder import writing
+
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        with writing(path):
+            fig.savefig(tmp, dpi=100, format="png")
+            os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def save_run_plots(run_dir: str | Path) -> list[Path]:
     """Redraw a run's own plots into ``<run_dir>/plots``; returns the files written.
 
@@ -119,12 +139,12 @@ def save_run_plots(run_dir: str | Path) -> list[Path]:
         fig, ax = new_axes()
         plot_runs([run_dir], "eval_return", ax=ax, title=f"{_label_of(run_dir)}: evaluation return")
         fig.tight_layout()
-        fig.savefig(out / "eval_return.png", dpi=100)
+        _save_png(fig, out / "eval_return.png")
         written.append(out / "eval_return.png")
     if (run_dir / "model_loss.csv").exists() and (run_dir / "model_loss.csv").stat().st_size > 30:
         fig, ax = new_axes()
         plot_model_loss([run_dir], ax=ax, title=f"{_label_of(run_dir)}: dynamics training loss")
         fig.tight_layout()
-        fig.savefig(out / "model_loss.png", dpi=100)
+        _save_png(fig, out / "model_loss.png")
         written.append(out / "model_loss.png")
     return written

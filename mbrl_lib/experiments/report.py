@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from mbrl_lib.experiments import run_lock
 from mbrl_lib.experiments.run_folder import read_metrics
 
 
@@ -560,6 +561,11 @@ def unfinished_table(results: str | Path = "results") -> str:
     """A markdown list of the runs that have not finished (empty string if there are none)."""
     items = []
     for run, done, wanted in unfinished_runs(results):
+        who = run_lock.holder(run)          # read without waiting: the writers replace files whole
+        if who is not None:
+            items.append(f"- {run.parent.name}/{run.name}: {done} of {wanted} iterations (under way now, "
+                         f"{run_lock.describe(who)})")
+            continue
         ckpts = sorted((run / "checkpoints").glob("[0-9]*")) if (run / "checkpoints").exists() else []
         resume = f"resumes from checkpoint {ckpts[-1].name}" if ckpts else "no checkpoint"
         items.append(f"- {run.parent.name}/{run.name}: {done} of {wanted} iterations ({resume}; "

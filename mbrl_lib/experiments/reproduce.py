@@ -29,10 +29,10 @@ from __future__ import annotations
 import fnmatch
 import shlex
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mbrl_lib.experiments import clock
 from mbrl_lib.experiments.sweep import (
     RESUMABLE_KEYS,
     RunSpec,
@@ -179,7 +179,7 @@ def reproduce(results: str | Path = "results", only: str | None = None, seeds=(1
     if engine == "ray" and not any(o.startswith("num_threads=") for o in extra):
         extra = (*extra, f"num_threads={cpus_per_run}")    # one torch thread per CPU Ray gives a run
     queue = specs(results, only, seeds, extra, beyond, exact)
-    deadline = None if hours is None else time.monotonic() + hours * 3600
+    deadline = None if hours is None else clock.now() + hours * 3600
     states = [status(spec.out, load_spec_config(spec).num_iters) for spec in queue]
     for n, spec in enumerate(queue):     # in queue order, each run's state and command
         if states[n] != "done" and (why := _cannot_run_here(load_spec_config(spec))):
@@ -199,7 +199,7 @@ def reproduce(results: str | Path = "results", only: str | None = None, seeds=(1
             continue
         left = None
         if deadline is not None:
-            left = (deadline - time.monotonic()) / 3600
+            left = (deadline - clock.now()) / 3600
             if left <= 0:
                 _left_over(queue[n:])
                 return 0
@@ -209,6 +209,11 @@ def reproduce(results: str | Path = "results", only: str | None = None, seeds=(1
             print(f"reproduce: {spec.label} seed {spec.seed} ({spec.out}) did not finish; stopping the queue",
                   file=sys.stderr)
             raise
+        if outcome.state == "locked":       # another queue makes this one now: take the next
+            print(f"[locked ] {spec.label} seed {spec.seed}: {outcome.error}; taking the next run", flush=True)
+            continue
+        if outcome.state == "skipped":      # another queue finished it since the listing above
+            continue
         if outcome.state != "finished":     # the budget ran out inside this run
             _left_over(queue[n:])
             return 0

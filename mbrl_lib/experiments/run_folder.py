@@ -29,8 +29,11 @@ Checkpoints are ordered by the point of the run they hold: ``000008-collected`` 
 from __future__ import annotations
 
 import ast
+import contextlib
 import csv
+import errno
 import hashlib
+import io
 import json
 import os
 import platform
@@ -44,6 +47,7 @@ from typing import Any
 
 import torch
 
+from mbrl_lib.experiments.signals import critical
 from mbrl_lib.hardware import cpu_family_model, cpu_features, cpu_model
 
 METRIC_COLUMNS = [
@@ -72,6 +76,50 @@ KEEP_CHECKPOINTS = 2
 
 class CheckpointError(RuntimeError):
     """No checkpoint of a run folder could be loaded (each damaged file is named)."""
+
+
+class StorageError(RuntimeError):
+    """Writing the run folder failed (a full disk, a read-only filesystem, no permission).
+
+    Its message names the file, the error, the last verified checkpoint and how to continue;
+    ``mbrl run`` prints it as one line and exits with status 2. The writer that failed has
+    removed its temporary file or folder, and no verified checkpoint was deleted.
+    """
+
+
+STORAGE_ERRNOS = {errno.ENOSPC: "free some space", errno.EDQUOT: "free some space or raise the quota",
+                  errno.EROFS: "make the filesystem writable", errno.EACCES: "make the folder writable",
+                  errno.EPERM: "make the folder writable", errno.EFBIG: "free some space",
+                  errno.EIO: "check the disk"}
+"""The errors of a write that the user can fix, and what to do about each."""
+
+
+def is_storage_error(err: BaseException) -> bool:
+    return isinstance(err, OSError) and err.errno in STORAGE_ERRNOS
+
+
+@contextlib.contextmanager
+def _removed_on_failure(*paths: Path):
+    """Remove ``paths`` (files or folders, a write's temporary ones) if the block fails."""
+    try:
+        yield
+    except BaseException:
+        for path in paths:
+            with contextlib.suppress(OSError):
+                shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
+        raise
+
+
+@contextlib.contextmanager
+def writing(path: Path):
+    """Name ``path`` in an OSError of the block that names no file (a write into an open file,
+    as numpy, torch and matplotlib make, reports ENOSPC without one)."""
+    try:
+        yield
+    except OSError as err:
+        if err.filename is None and err.errno is not None:
+            raise OSError(err.errno, err.strerror, str(path)) from err
+        raise
 
 
 COLLECTED_SUFFIX = "-collected"
@@ -128,6 +176,19 @@ class RunFolder:
         self.config_path = self.root / "config.yaml"
         self.info_path = self.root / "run_info.json"
         self._tb = None
+        self._paused_at_start = 0.0
+
+    def storage_error(self, err: OSError) -> StorageError:
+        """``err`` (a failed write into this folder) as a :class:`StorageError` that names the
+        file, the error, the last verified checkpoint and how to continue."""
+        name = errno.errorcode.get(err.errno, str(err.errno))
+        where = err.filename or self.root
+        newest = next((f for f in self.checkpoint_folders() if verify_checkpoint(f) is None), None)
+        kept = (f"the last verified checkpoint is {newest}" if newest is not None
+                else "the run has no checkpoint yet, so a resume starts it from iteration 0")
+        advice = STORAGE_ERRNOS.get(err.errno, "fix the cause")
+        return StorageError(f"cannot write {where}: {err.strerror or err} ({name}); {kept}. "
+                            f"To continue, {advice} and run: mbrl run --resume {self.root}")
 
     def holds_run(self) -> bool:
         return any((self.root / name).exists() for name in RUN_FILES)
@@ -167,12 +228,13 @@ class RunFolder:
         return self._tb
 
     def log_scalars(self, row: dict[str, Any]) -> None:
-        tb = self.tensorboard()
-        step = int(row["iteration"])
-        for key, value in row.items():
-            if key != "iteration" and isinstance(value, (int, float)) and value == value:
-                tb.add_scalar(key, value, step)
-        tb.flush()
+        with writing(self.root / "tb"):
+            tb = self.tensorboard()
+            step = int(row["iteration"])
+            for key, value in row.items():
+                if key != "iteration" and isinstance(value, (int, float)) and value == value:
+                    tb.add_scalar(key, value, step)
+            tb.flush()
 
     def close(self) -> None:
         if self._tb is not None:
@@ -212,28 +274,38 @@ class RunFolder:
         for stale in (tmp, final):        # leftovers of a write that a kill interrupted
             if stale.exists():
                 shutil.rmtree(stale)
-        tmp.mkdir()
-        for name, buf in buffers.items():
-            buf.save(tmp / f"{name}.npz")
-        torch.save(state, tmp / "state.pt")
-        files = sorted(p.name for p in tmp.iterdir())
-        for name in files:
-            _fsync_file(tmp / name)
-        manifest = {"iteration": int(state["iteration"]),
-                    **({"collected": iteration} if collected else {}),
-                    "files": {name: {"bytes": (tmp / name).stat().st_size, "sha256": _sha256(tmp / name)}
-                              for name in files}}
-        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
-        _fsync_file(tmp / MANIFEST)
-        _fsync_dir(tmp)
-        os.rename(tmp, final)             # the one atomic step that publishes it
-        _fsync_dir(self.checkpoints_dir)
-        problem = verify_checkpoint(final)
-        if problem:
-            raise CheckpointError(f"the checkpoint just written is damaged: {problem}")
-        self._prune(KEEP_CHECKPOINTS)
-        if self.legacy_checkpoint_dir.exists():
-            shutil.rmtree(self.legacy_checkpoint_dir)
+        # a stop signal waits for the end of the block; a failed write removes what it began
+        with critical(), _removed_on_failure(tmp):
+            tmp.mkdir()
+            for name, buf in buffers.items():
+                with writing(final / f"{name}.npz"):
+                    buf.save(tmp / f"{name}.npz")
+            # serialized in memory, written as plain bytes: a full disk is then an OSError that
+            # names the file (torch.save straight to a path reports a bare RuntimeError)
+            data = io.BytesIO()
+            torch.save(state, data)
+            with writing(final / "state.pt"):
+                (tmp / "state.pt").write_bytes(data.getbuffer())
+            files = sorted(p.name for p in tmp.iterdir())
+            for name in files:
+                _fsync_file(tmp / name)
+            manifest = {"iteration": int(state["iteration"]),
+                        **({"collected": iteration} if collected else {}),
+                        "files": {name: {"bytes": (tmp / name).stat().st_size, "sha256": _sha256(tmp / name)}
+                                  for name in files}}
+            with writing(final / MANIFEST):
+                (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+            _fsync_file(tmp / MANIFEST)
+            _fsync_dir(tmp)
+            os.rename(tmp, final)             # the one atomic step that publishes it
+            _fsync_dir(self.checkpoints_dir)
+            problem = verify_checkpoint(final)
+            if problem:
+                raise CheckpointError(f"the checkpoint just written is damaged: {problem}")
+            # only now, with its successor verified, may an older checkpoint go
+            self._prune(KEEP_CHECKPOINTS)
+            if self.legacy_checkpoint_dir.exists():
+                shutil.rmtree(self.legacy_checkpoint_dir)
         return final
 
     def checkpoint_folders(self) -> list[Path]:
@@ -307,6 +379,7 @@ class RunFolder:
         import numpy
 
         import mbrl_lib
+        from mbrl_lib.experiments.clock import stopped_seconds
 
         info = self.read_info()
         segment = {
@@ -316,6 +389,7 @@ class RunFolder:
             "iterations_done": start_iteration, "budget_hours": budget_hours, "stopped": "running",
             "task_revision": task_revision,
         }
+        self._paused_at_start = stopped_seconds()    # a queue runs many runs in one process
         segments = [*info.get("segments", []), segment]
         commands = [*info.get("commands", []), command]
         info.update({
@@ -352,12 +426,22 @@ class RunFolder:
             seg.update(segment or {})
         self._write_info(info)
 
-    def end_segment(self, stopped: str, wall_seconds: float | None, invocation_seconds: float) -> None:
-        """``stopped``: finished, budget, interrupted or error."""
+    def end_segment(self, stopped: str, wall_seconds: float | None, invocation_seconds: float,
+                    signal: str | None = None) -> None:
+        """``stopped``: finished, budget, signal (with the ``signal``'s name: SIGTERM, SIGINT),
+        diverged, storage error or error. ``invocation_seconds`` leaves out the time the process
+        spent stopped (SIGSTOP), which is recorded apart as ``paused_seconds``."""
+        from mbrl_lib.experiments.clock import stopped_seconds
+
         info = self.read_info()
         if info.get("segments"):
-            info["segments"][-1].update(ended=_now(), stopped=stopped,
-                                        seconds=round(invocation_seconds, 1))
+            seg = info["segments"][-1]
+            seg.update(ended=_now(), stopped=stopped, seconds=round(invocation_seconds, 1))
+            if signal is not None:
+                seg["signal"] = signal
+            paused = stopped_seconds() - self._paused_at_start
+            if paused > 0:
+                seg["paused_seconds"] = round(paused, 1)
         info.update(this_invocation_seconds=round(invocation_seconds, 1), written=_now())
         if wall_seconds is not None:
             info["wall_seconds"] = round(wall_seconds, 1)
@@ -366,8 +450,9 @@ class RunFolder:
     def _write_info(self, info: dict[str, Any]) -> None:
         info["written"] = _now()
         tmp = self.info_path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(info, indent=2) + "\n")
-        os.replace(tmp, self.info_path)
+        with critical(), _removed_on_failure(tmp), writing(self.info_path):
+            tmp.write_text(json.dumps(info, indent=2) + "\n")
+            os.replace(tmp, self.info_path)
 
 
 def verify_checkpoint(folder: Path) -> str | None:
@@ -425,12 +510,13 @@ def _fsync_dir(path: Path) -> None:
 
 def _atomic_write_csv(path: Path, columns: list[str], rows: list[dict[str, Any]]) -> None:
     tmp = path.with_suffix(".tmp")
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: _fmt(row.get(k, "")) for k in columns})
-    tmp.replace(path)
+    with critical(), _removed_on_failure(tmp), writing(path):
+        with tmp.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+            writer.writeheader()
+            for row in rows:
+                writer.writerow({k: _fmt(row.get(k, "")) for k in columns})
+        tmp.replace(path)
 
 
 def _fmt(value: Any) -> Any:

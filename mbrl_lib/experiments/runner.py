@@ -17,17 +17,17 @@ not plan (SAC, MBPO) always runs its iteration 0.
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import torch
 import yaml
 
 from mbrl_lib.errors import NumericalError
+from mbrl_lib.experiments import clock, run_lock
 from mbrl_lib.experiments.budget import Budget
 from mbrl_lib.experiments.common import check_env_id, resolve_device
 from mbrl_lib.experiments.config import ConfigError, ExperimentConfig, make_config, save_config
-from mbrl_lib.experiments.run_folder import RunFolder, code_version, config_digest
+from mbrl_lib.experiments.run_folder import RunFolder, code_version, config_digest, is_storage_error
 
 KEEPS_ITS_CONFIG = "a run keeps its config to the end: start a new run in a fresh folder"
 
@@ -80,31 +80,58 @@ def run_experiment(
     cfg.validate()
     out = Path(out) if out is not None else default_out_dir(cfg)
     folder = RunFolder(out)
-    if resume:
-        if not folder.config_path.exists():
-            raise FileNotFoundError(f"--resume {out}: no config.yaml there; is it a run folder?")
-        stored_digest = folder.read_info().get("config_sha256")
-        if stored_digest and stored_digest != config_digest(folder.config_path):
-            raise ConfigError(
-                f"--resume {out}: the config differs from the one the run started with (config.yaml "
-                "was edited after the run started: its SHA-256 differs from the one in run_info.json); "
-                f"{KEEPS_ITS_CONFIG}")
-        stored = make_config(yaml.safe_load(folder.config_path.read_text()))
-        from mbrl_lib.envs import task_revision
+    if resume and not folder.config_path.exists():
+        raise FileNotFoundError(f"--resume {out}: no config.yaml there; is it a run folder?")
+    if not resume:                    # every check that can fail runs before the folder is made
+        check_env_id(cfg.env_id)
+        check_planning_dtype(cfg, resolve_device(cfg.device))
+    clock.watch()                     # from here on, time the process spends stopped is not run time
+    try:
+        # one writer per folder: a second process fails here at once, naming this one
+        with run_lock.hold(out):
+            return _run_locked(cfg, folder, resume, command, hours, discard_checkpoint_when_done)
+    except KeyboardInterrupt as err:     # SIGINT, or SIGTERM under signals.graceful_stop
+        err.run_folder = out
+        raise
+    except OSError as err:
+        if is_storage_error(err):
+            raise folder.storage_error(err) from None
+        raise
 
-        made_on = folder.read_info().get("task_revision", 1)
-        if made_on != task_revision(stored.env_id):
-            raise ConfigError(
-                f"--resume {out}: the run started on revision {made_on} of {stored.env_id}, and this "
-                f"mbrl_lib defines revision {task_revision(stored.env_id)} (see mbrl_lib.envs.TASK_REVISIONS); "
-                "a run cannot change its task half-way: start a new run in a fresh folder")
-        differs = {k: (v, getattr(cfg, k)) for k, v in stored.to_dict().items()
-                   if getattr(cfg, k) != v and k not in ("progress", "num_threads", "device")}
-        if differs:
-            raise ConfigError(f"--resume {out}: the config differs from the one the run started with "
-                              f"(in {differs}); {KEEPS_ITS_CONFIG}")
-        stored.progress, stored.num_threads, stored.device = cfg.progress, cfg.num_threads, cfg.device
-        cfg = stored
+
+def _resumed_config(cfg: ExperimentConfig, folder: RunFolder) -> ExperimentConfig:
+    """The config stored in the folder, after checking that ``cfg`` asks for the same run."""
+    out = folder.root
+    stored_digest = folder.read_info().get("config_sha256")
+    if stored_digest and stored_digest != config_digest(folder.config_path):
+        raise ConfigError(
+            f"--resume {out}: the config differs from the one the run started with (config.yaml "
+            "was edited after the run started: its SHA-256 differs from the one in run_info.json); "
+            f"{KEEPS_ITS_CONFIG}")
+    stored = make_config(yaml.safe_load(folder.config_path.read_text()))
+    from mbrl_lib.envs import task_revision
+
+    made_on = folder.read_info().get("task_revision", 1)
+    if made_on != task_revision(stored.env_id):
+        raise ConfigError(
+            f"--resume {out}: the run started on revision {made_on} of {stored.env_id}, and this "
+            f"mbrl_lib defines revision {task_revision(stored.env_id)} (see mbrl_lib.envs.TASK_REVISIONS); "
+            "a run cannot change its task half-way: start a new run in a fresh folder")
+    differs = {k: (v, getattr(cfg, k)) for k, v in stored.to_dict().items()
+               if getattr(cfg, k) != v and k not in ("progress", "num_threads", "device")}
+    if differs:
+        raise ConfigError(f"--resume {out}: the config differs from the one the run started with "
+                          f"(in {differs}); {KEEPS_ITS_CONFIG}")
+    stored.progress, stored.num_threads, stored.device = cfg.progress, cfg.num_threads, cfg.device
+    return stored
+
+
+def _run_locked(cfg: ExperimentConfig, folder: RunFolder, resume: bool, command: str | None,
+                hours: float | None, discard_checkpoint_when_done: bool) -> list[dict]:
+    """:func:`run_experiment` once the folder's lock is held."""
+    out = folder.root
+    if resume:
+        cfg = _resumed_config(cfg, folder)
     # every check that can fail runs before any data is collected
     check_env_id(cfg.env_id)
     device = resolve_device(cfg.device)
@@ -146,8 +173,8 @@ def run_experiment(
             return pace.factor(rows[-1], iteration_segment(folder.read_info(), int(rows[-1]["iteration"])))
 
         budget.rescale, budget.first_iteration = rescale, pace.first_iteration_seconds
-    started = time.perf_counter()
-    stopped, rows = "error", []
+    started = clock.now()
+    stopped, rows, signal_name = "error", [], None
     try:
         if cfg.algorithm == "mpc":
             from mbrl_lib.experiments.mpc_loop import run_mpc
@@ -158,16 +185,23 @@ def run_experiment(
 
             rows = run_mbpo(cfg, folder, device, checkpoint, budget)
         stopped = "finished" if len(rows) >= cfg.num_iters else "budget"
-    except KeyboardInterrupt:
-        stopped = "interrupted"
+    except KeyboardInterrupt as err:     # Ctrl-C, or a signal under signals.graceful_stop
+        stopped, signal_name = "signal", getattr(err, "name", "SIGINT")
         raise
     except NumericalError:
         stopped = "diverged"
         raise
+    except OSError as err:
+        stopped = "storage error" if is_storage_error(err) else "error"
+        raise
     finally:
         folder.close()
-        folder.end_segment(stopped, rows[-1]["wall_seconds"] if rows else None,
-                           time.perf_counter() - started)
+        try:
+            folder.end_segment(stopped, rows[-1]["wall_seconds"] if rows else None,
+                               clock.now() - started, signal=signal_name)
+        except OSError:
+            if stopped != "storage error":   # the error on its way out already names the full disk
+                raise
     if stopped == "budget":
         folder.keep_only_latest_checkpoint()
         where = (f"after iteration {len(rows) - 1} of {cfg.num_iters}" if rows

@@ -19,11 +19,11 @@ from __future__ import annotations
 import itertools
 import shlex
 import sys
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mbrl_lib.experiments import clock
 from mbrl_lib.experiments.config import ConfigError
 
 RESUMABLE_KEYS = ("num_threads", "device", "progress")
@@ -80,7 +80,8 @@ class Outcome:
 
     spec: RunSpec
     state: str
-    """``skipped`` (already done), ``finished``, ``stopped`` (time budget) or ``failed``."""
+    """``skipped`` (already done), ``finished``, ``stopped`` (time budget), ``locked`` (another
+    process is making it now: left to that one) or ``failed``."""
     final_return: float = float("nan")
     seconds: float = 0.0
     error: str = ""
@@ -96,28 +97,46 @@ def run_spec(spec: RunSpec, hours: float | None = None) -> Outcome:
     """Start, resume or skip one run (in this process); what every engine runs per run. With
     ``hours``, a missing run that another seed says would not get through iteration 0 in time
     is not started (state ``stopped``)."""
-    from mbrl_lib.experiments.config import load_config
-    from mbrl_lib.experiments.runner import run_experiment
+
+    from mbrl_lib.experiments import run_lock
 
     cfg = load_spec_config(spec)
+    if (who := run_lock.holder(spec.out)) is not None:     # another queue or task runs it now
+        return Outcome(spec, "locked", error=f"under way in {run_lock.describe(who)}")
     state = status(spec.out, cfg.num_iters)
     if state == "done":
         return Outcome(spec, "skipped")
     if state == "missing" and hours is not None and (why := _first_iteration_too_long(spec, hours)):
         print(f"not starting {spec.label} seed {spec.seed}: {why}", file=sys.stderr)
         return Outcome(spec, "stopped")
+    try:
+        with run_lock.hold(spec.out):
+            # looked at again under the lock: another queue may have made or moved it meanwhile
+            state = status(spec.out, cfg.num_iters)
+            if state == "done":
+                return Outcome(spec, "skipped")
+            return _run_held(spec, cfg, state, hours)
+    except run_lock.RunLocked as err:
+        return Outcome(spec, "locked", error=f"under way in {run_lock.describe(err.who)}")
+
+
+def _run_held(spec: RunSpec, cfg, state: str, hours: float | None) -> Outcome:
+    """:func:`run_spec` with the run folder's lock held."""
+    from mbrl_lib.experiments.config import load_config
+    from mbrl_lib.experiments.runner import run_experiment
+
     args = spec.resume_command() if state == "partial" else spec.command()
     args.append("--discard-checkpoint-when-done")
     if hours is not None:
         args += ["--hours", f"{hours:.4f}"]
     if state == "partial":
         cfg = load_config(spec.out / "config.yaml", list(spec.resumable) + ["progress=false"])
-    started = time.perf_counter()
+    started = clock.now()
     rows = run_experiment(cfg, spec.out, resume=state == "partial", command=shlex.join(args), hours=hours,
                           discard_checkpoint_when_done=True)
     final = float(rows[-1]["eval_return"]) if rows else float("nan")
     done = status(spec.out, cfg.num_iters) == "done"
-    return Outcome(spec, "finished" if done else "stopped", final, time.perf_counter() - started)
+    return Outcome(spec, "finished" if done else "stopped", final, clock.now() - started)
 
 
 def _first_iteration_too_long(spec: RunSpec, hours: float) -> str:
@@ -220,6 +239,8 @@ def _report(outcome: Outcome) -> Outcome:
         print(f"[failed  ] {where} ({spec.out}): {outcome.error}", file=sys.stderr, flush=True)
     elif outcome.state == "skipped":
         print(f"[skipped ] {where}: finished already", flush=True)
+    elif outcome.state == "locked":
+        print(f"[locked  ] {where}: {outcome.error}; left to it", flush=True)
     else:
         print(f"[{outcome.state:8s}] {where}: final eval return {outcome.final_return:.2f}, "
               f"{outcome.seconds:.0f} s", flush=True)
