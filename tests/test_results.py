@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
+from mbrl_lib.data import storage
 from mbrl_lib.experiments.config import make_config
 from mbrl_lib.experiments.report import describe, run_dirs, summarize, unfinished_runs, write_report
 from mbrl_lib.experiments.reproduce import BEYOND_ASSIGNMENTS, EXPERIMENTS
@@ -96,6 +97,10 @@ def test_an_unfinished_committed_run_can_be_continued(run):
         assert ckpt.collected is None, f"{ckpt.path.name} holds a data collection but is not named so"
     info = json.loads((run / "run_info.json").read_text())
     assert info["segments"] and all(s["stopped"] in ("budget", "finished") for s in info["segments"])
+    # its buffers load in either file layout (mbrl_lib.data.storage reads the older one too)
+    for path in ckpt.path.glob("*.npz"):
+        rows, _ = storage.read(path)
+        assert len(rows["obs"]) == len(rows["next_obs"]) > 0, path
 
 
 def test_report_regenerates():

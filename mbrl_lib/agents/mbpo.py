@@ -28,12 +28,14 @@ even needed), k = 1 is Dyna-style (single-step model rollouts), k = 10 is MBPO.
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor
 
+from mbrl_lib.data import storage
 from mbrl_lib.planning.imagination import EnsembleModel, RewardTask
 
 __all__ = [
@@ -271,6 +273,20 @@ class ModelReplayBuffer:
         else:
             order = (self._next + torch.arange(self.capacity, device=self.device)) % self.capacity
         return {k: getattr(self, k)[order] for k in FIELDS}
+
+    def save(self, path: str | Path) -> None:
+        """Write the stored transitions (oldest first) to ``path``, each state once
+        (:mod:`mbrl_lib.data.storage`: a k-step rollout's next states are its later states)."""
+        rows = {k: v.cpu().numpy() for k, v in self.all().items()}
+        storage.write(path, rows, meta=np.array([self.obs_dim, self.act_dim, self.capacity]))
+
+    def load_from(self, path: str | Path) -> None:
+        """Append the transitions of a file written by :meth:`save` (oldest first)."""
+        rows, meta = storage.read(path)
+        if (int(meta[0]), int(meta[1])) != (self.obs_dim, self.act_dim):
+            raise ValueError(f"{path}: transitions of ({int(meta[0])}, {int(meta[1])})-dimensional states and "
+                             f"actions, this buffer holds ({self.obs_dim}, {self.act_dim})")
+        self.add({k: torch.as_tensor(v) for k, v in rows.items()})
 
 
 def _to_torch(batch: dict[str, Any], device: torch.device) -> dict[str, Tensor]:

@@ -10,7 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-FIELDS = ("obs", "act", "rew", "next_obs", "terminated")
+from mbrl_lib.data import storage
+
+FIELDS = storage.FIELDS
 
 
 class ReplayBuffer:
@@ -110,19 +112,20 @@ class ReplayBuffer:
         return {f: getattr(self, f)[idx] for f in FIELDS}
 
     def save(self, path: str | Path) -> None:
-        """Write the stored transitions (oldest first) to an ``.npz`` file."""
-        meta = np.array([self.obs_dim, self.act_dim, self.capacity])
-        np.savez_compressed(Path(path), meta=meta, **self.all())
+        """Write the stored transitions (oldest first) to an ``.npz`` file, each state once
+        (:mod:`mbrl_lib.data.storage`: about half the bytes of storing ``next_obs`` too)."""
+        storage.write(path, self.all(), meta=np.array([self.obs_dim, self.act_dim, self.capacity]))
 
     @classmethod
     def load(cls, path: str | Path) -> ReplayBuffer:
-        """Read a buffer written by :meth:`save`."""
+        """Read a buffer written by :meth:`save` (also one written before the storage layout
+        of :mod:`mbrl_lib.data.storage`), bit for bit."""
         path = Path(path)
         if not path.exists():
             raise FileNotFoundError(f"ReplayBuffer.load: no buffer file at {path}")
-        with np.load(path) as data:
-            obs_dim, act_dim, capacity = (int(x) for x in data["meta"])
-            buf = cls(obs_dim, act_dim, capacity)
-            if len(data["obs"]):
-                buf.add_batch(*(data[f] for f in FIELDS))
+        rows, meta = storage.read(path)
+        obs_dim, act_dim, capacity = (int(x) for x in meta)
+        buf = cls(obs_dim, act_dim, capacity)
+        if len(rows["obs"]):
+            buf.add_batch(*(rows[f] for f in FIELDS))
         return buf

@@ -147,12 +147,13 @@ class MBPO(Algorithm):
     def state(self) -> dict[str, Any]:
         state = {"agent": self.agent.state_dict()}
         if self.model is not None:
-            state.update(model=self.model.state_dict(), optimizer=self.model.optimizer_state_dict(),
-                         model_buffer=self.imagined.all())
+            state.update(model=self.model.state_dict(), optimizer=self.model.optimizer_state_dict())
         return state
 
     def buffers(self) -> dict[str, Any]:
-        return {"buffer": self.real}
+        # the model buffer carries over into the next iteration (it is sampled from its first
+        # update on), so it is part of the resume point; in its own file, each state once
+        return {"buffer": self.real, **({"model_buffer": self.imagined} if self.imagined is not None else {})}
 
     def restore(self, checkpoint: Checkpoint) -> None:
         state = checkpoint.state
@@ -160,7 +161,10 @@ class MBPO(Algorithm):
         if self.model is not None:
             self.model.load_state_dict(state["model"])
             self.model.load_optimizer_state_dict(state["optimizer"])
-            self.imagined.add(state["model_buffer"])
+            if "model_buffer" in state:        # a checkpoint written before model_buffer.npz
+                self.imagined.add(state["model_buffer"])
+            else:
+                self.imagined.load_from(checkpoint.file("model_buffer.npz"))
         self.real = ReplayBuffer.load(checkpoint.file("buffer.npz"))
 
     def advice(self, cfg: ExperimentConfig) -> str:
