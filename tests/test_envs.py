@@ -25,8 +25,10 @@ OURS = {
     "mbrl_lib/Reacher7DOF-v0": 200,
     "mbrl_lib/Reacher7DOFRandomTarget-v0": 200,
     "mbrl_lib/HalfCheetah-v0": 500,
+    "mbrl_lib/HalfCheetah2017-v0": 1000,
 }
-MUJOCO_OURS = ["mbrl_lib/Reacher7DOF-v0", "mbrl_lib/Reacher7DOFRandomTarget-v0", "mbrl_lib/HalfCheetah-v0"]
+MUJOCO_OURS = ["mbrl_lib/Reacher7DOF-v0", "mbrl_lib/Reacher7DOFRandomTarget-v0", "mbrl_lib/HalfCheetah-v0",
+               "mbrl_lib/HalfCheetah2017-v0"]
 V5 = ["HalfCheetah-v5", "Hopper-v5", "Swimmer-v5", "Ant-v5", "Reacher-v5", "Pusher-v5"]
 # check_env warns about infinite Box bounds; the cheetah's x position and velocities are
 # unbounded, so for it these two are expected (Obstacles and Reacher7DOF have finite bounds).
@@ -120,7 +122,7 @@ def test_check_env(env_id, gl_available):
         # check_env also renders every declared render mode (needs GL for MuJoCo)
         check_env(env.unwrapped, skip_render_check=needs_gl and not gl_available)
     messages = [str(w.message) for w in caught]
-    if env_id == "mbrl_lib/HalfCheetah-v0":
+    if env_id in ("mbrl_lib/HalfCheetah-v0", "mbrl_lib/HalfCheetah2017-v0"):
         messages = [m for m in messages if not any(s in m for s in INFINITE_BOUND_WARNINGS)]
     assert messages == []
     env.close()
@@ -501,7 +503,7 @@ def test_render_rgb_array(env_id, gl_available):
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
     assert frame.std() > 5  # not a blank image
-    if env_id == "mbrl_lib/HalfCheetah-v0":
+    if env_id in ("mbrl_lib/HalfCheetah-v0", "mbrl_lib/HalfCheetah2017-v0"):
         assert env.unwrapped.camera_name == "track"  # the camera that follows the robot
     env.close()
 

@@ -7,7 +7,9 @@ Importing this package (``import mbrl_lib`` does) registers
   (0.1, 0.1, 0.1) from the same pose every episode, MuJoCo, 200 steps;
 * ``mbrl_lib/Reacher7DOFRandomTarget-v0``: the same arm with a random target per episode;
 * ``mbrl_lib/HalfCheetah-v0``: gymnasium's half-cheetah, one physics step per action, with a
-  front-leg posture penalty, 500 steps;
+  front-leg posture penalty, 500 steps (the second assignment's);
+* ``mbrl_lib/HalfCheetah2017-v0``: the first assignment's cheetah, 1,000 steps, forward speed
+  minus a control cost, and a planner cost of its own;
 
 and routes MuJoCo's warnings through a handler that drops the harmless deprecation note of
 gymnasium's half-cheetah model (it otherwise goes to stderr and MUJOCO_LOG.TXT) and logs
@@ -53,6 +55,7 @@ _REGISTRATIONS: dict[str, tuple[str, int, dict]] = {
     "mbrl_lib/Reacher7DOFRandomTarget-v0": ("mbrl_lib.envs.reacher7dof:Reacher7DOFEnv", 200,
                                             {"target": "random"}),
     "mbrl_lib/HalfCheetah-v0": ("mbrl_lib.envs.half_cheetah:HalfCheetahEnv", 500, {}),
+    "mbrl_lib/HalfCheetah2017-v0": ("mbrl_lib.envs.half_cheetah_2017:HalfCheetah2017Env", 1000, {}),
 }
 ENV_IDS: tuple[str, ...] = tuple(_REGISTRATIONS)
 

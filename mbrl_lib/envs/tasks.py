@@ -43,6 +43,9 @@ class TaskFunctions:
         env_id: the gymnasium id.
         reward_is_exact: whether ``reward`` / ``terminated`` equal ``env.step`` up to rounding
             (False: an approximation, see the function's docstring).
+        planning_reward: what a planner maximizes instead of ``reward``, same signature, where
+            the task's controller has an objective of its own (the first assignment's cheetah
+            minimizes its cost function, whose negative this is); None: ``reward``.
     """
 
     reward: RewardFn
@@ -54,6 +57,12 @@ class TaskFunctions:
     episode_length: int
     env_id: str = ""
     reward_is_exact: bool = True
+    planning_reward: RewardFn | None = None
+
+    @property
+    def plan_reward(self) -> RewardFn:
+        """The function planners score imagined transitions with."""
+        return self.planning_reward if self.planning_reward is not None else self.reward
 
 
 def _as_tensor(x: object, name: str) -> Tensor:
@@ -149,6 +158,22 @@ def _cheetah_v0_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
         + (next_obs[..., 8] > 0.0).to(next_obs.dtype)
     )
     return next_obs[..., 9] - 10.0 * penalty
+
+
+def _cheetah_2017_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
+    """HalfCheetah2017-v0: ``(x' - x) / 0.01 - 0.1 ||a||^2``, x being the torso's x position
+    at index 17 (the root's x: see :mod:`mbrl_lib.envs.half_cheetah_2017`). Exact."""
+    return (next_obs[..., 17] - obs[..., 17]) / 0.01 - _ctrl_cost(act, 0.1)
+
+
+def _cheetah_2017_planning_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
+    """HalfCheetah2017-v0, the first assignment's planner: minus its per-step cost
+    ``10 [s[5] >= 0.2] + 10 [s[6] >= 0] + 10 [s[7] >= 0] - (s'[17] - s[17]) / 0.01``, the
+    penalties read from the state BEFORE the step; no control term."""
+    penalty = (
+        (obs[..., 5] >= 0.2).to(obs.dtype) + (obs[..., 6] >= 0.0).to(obs.dtype) + (obs[..., 7] >= 0.0).to(obs.dtype)
+    )
+    return (next_obs[..., 17] - obs[..., 17]) / 0.01 - 10.0 * penalty
 
 
 # --------------------------------------------------------------------- gymnasium v5 tasks
@@ -269,6 +294,7 @@ _SPECS: dict[str, tuple[RewardFn, TerminatedFn, tuple[int, ...], int, float, int
     "mbrl_lib/Reacher7DOF-v0": (_reacher7dof_reward, _never, (20,), 7, 1.0, 200, True),
     "mbrl_lib/Reacher7DOFRandomTarget-v0": (_reacher7dof_reward, _never, (20,), 7, 1.0, 200, True),
     "mbrl_lib/HalfCheetah-v0": (_cheetah_v0_reward, _never, (21,), 6, 1.0, 500, True),
+    "mbrl_lib/HalfCheetah2017-v0": (_cheetah_2017_reward, _never, (20,), 6, 1.0, 1000, True),
     "HalfCheetah-v5": (_cheetah_v5_reward, _never, (17,), 6, 1.0, 1000, False),
     "Hopper-v5": (_hopper_reward, _hopper_terminated, (11,), 3, 1.0, 1000, False),
     "Swimmer-v5": (_swimmer_reward, _never, (8,), 2, 1.0, 1000, False),
@@ -276,6 +302,10 @@ _SPECS: dict[str, tuple[RewardFn, TerminatedFn, tuple[int, ...], int, float, int
     "Reacher-v5": (_reacher_v5_reward, _never, (10,), 2, 1.0, 50, True),
     "Pusher-v5": (_pusher_reward, _never, (23,), 7, 2.0, 100, True),
 }
+
+
+_PLANNING_REWARDS: dict[str, RewardFn] = {"mbrl_lib/HalfCheetah2017-v0": _cheetah_2017_planning_reward}
+"""Tasks whose controller maximizes something else than the reward (TaskFunctions.planning_reward)."""
 
 
 def known_env_ids() -> list[str]:
@@ -296,6 +326,7 @@ def get_task(env_id: str) -> TaskFunctions:
     if env_id not in _SPECS:
         raise ValueError(f"unknown env_id {env_id!r}; get_task knows: {', '.join(known_env_ids())}")
     reward, terminated, obs_dims, act_dim, bound, length, exact = _SPECS[env_id]
+    planning = _PLANNING_REWARDS.get(env_id)
     return TaskFunctions(
         reward=_batched(reward, obs_dims, act_dim, is_bool=False),
         terminated=_batched(terminated, obs_dims, act_dim, is_bool=True),
@@ -306,4 +337,5 @@ def get_task(env_id: str) -> TaskFunctions:
         episode_length=length,
         env_id=env_id,
         reward_is_exact=exact,
+        planning_reward=None if planning is None else _batched(planning, obs_dims, act_dim, is_bool=False),
     )

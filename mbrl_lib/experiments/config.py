@@ -80,6 +80,10 @@ class ExperimentConfig:
     """Transitions per member per gradient step."""
     num_agent_train_steps_per_iter: int = 1000
     """Gradient steps on the dynamics model per iteration (warm-started across iterations)."""
+    model_train_epochs: int | None = None
+    """Train the dynamics model for this many passes over the whole buffer per iteration (each a
+    fresh shuffle in batches of ``train_batch_size``, the last one smaller), as the first
+    assignment does (60), instead of ``num_agent_train_steps_per_iter`` sampled batches."""
     model_bootstrap: bool = False
     """Give each member a bootstrap resample of the data instead of independent batches only."""
 
@@ -191,6 +195,8 @@ class ExperimentConfig:
         for key in non_negative:
             if getattr(self, key) < 0:
                 raise ConfigError(f"{key} must be >= 0, got {getattr(self, key)}")
+        if self.model_train_epochs is not None and self.model_train_epochs < 1:
+            raise ConfigError(f"model_train_epochs must be >= 1 or null, got {self.model_train_epochs}")
         if self.ep_len is not None and self.ep_len < 1:
             raise ConfigError(f"ep_len must be >= 1 or null, got {self.ep_len}")
         if self.initial_batch_size < 1:

@@ -41,6 +41,7 @@ def fit_dynamics(cfg: ExperimentConfig, model: DynamicsModel, buffer: ReplayBuff
     result = model.train_steps(
         data,
         num_steps=cfg.num_agent_train_steps_per_iter,
+        epochs=cfg.model_train_epochs,
         batch_size=cfg.train_batch_size,
         generator=torch_generator(stream_seed(cfg.seed, iteration, "model"), model.device),
         bootstrap=cfg.model_bootstrap,

@@ -19,6 +19,7 @@ import time
 import warnings
 from typing import Any
 
+import numpy as np
 import torch
 
 from mbrl_lib.data import RandomPolicy, ReplayBuffer, collect_episodes
@@ -164,7 +165,7 @@ class MPCWithAggregation(Algorithm):
         phase = Stopwatch()
         # -- 1. data: random steps first, then steps of the current MPC policy (aggregation)
         env = make_env(cfg, cfg.num_envs)
-        train_return, nonfinite = float("nan"), 0
+        train, nonfinite = np.zeros(0), 0
         try:
             if it == 0:
                 policy = RandomPolicy(env.single_action_space, seed=stream_seed(cfg.seed, it, "collect"))
@@ -180,12 +181,19 @@ class MPCWithAggregation(Algorithm):
                 )
                 self.buffer.add_trajectory(res.transitions)
                 self.env_steps += res.num_steps
-                train_return = float(res.episode_returns.mean())
+                train = res.episode_returns
             if isinstance(policy, MPCPolicy):
                 nonfinite = int(policy.planner.total_nonfinite)
         finally:
             env.close()
-        return {"train_return": train_return, "nonfinite": nonfinite, "seconds": phase.total}
+        nan = float("nan")
+        # the collected episodes' returns: the first assignment's log reports these, its
+        # on-policy paths being its only episodes (num_eval_trajectories 0)
+        return {"train_return": float(train.mean()) if len(train) else nan,
+                "train_return_std": float(train.std()) if len(train) else nan,
+                "train_return_min": float(train.min()) if len(train) else nan,
+                "train_return_max": float(train.max()) if len(train) else nan,
+                "train_episodes": len(train), "nonfinite": nonfinite, "seconds": phase.total}
 
     def finish(self, it: int, collected: dict[str, Any], clock: Stopwatch) -> dict[str, Any]:
         cfg, model, task = self.cfg, self.model, self.task
@@ -203,6 +211,9 @@ class MPCWithAggregation(Algorithm):
         return metrics_row(
             dynamics_loss=dyn_loss, eval_return=ev.mean, eval_return_std=ev.std, eval_return_min=ev.min,
             eval_return_max=ev.max, eval_ep_len=ev.mean_len, train_return=collected["train_return"],
+            # a collection checkpointed by an older mbrl_lib has the mean only
+            **{k: collected.get(k, float("nan")) for k in ("train_return_std", "train_return_min",
+                                                           "train_return_max", "train_episodes")},
             buffer_size=len(self.buffer), collect_seconds=collected["seconds"], eval_seconds=ev.seconds,
             planning_nonfinite_returns=nonfinite,
         )

@@ -215,7 +215,7 @@ def summarize(results: str | Path) -> list[ExperimentSummary]:
             rows = read_metrics(run / "metrics.csv")
             if not rows:
                 continue
-            returns = [r["eval_return"] for r in rows]
+            returns = run_returns(rows, cfg)
             finals.append(returns[-1])
             bests.append(float(np.nanmax(returns)) if not all(math.isnan(x) for x in returns) else float("nan"))
             walls.append(rows[-1]["wall_seconds"])
@@ -234,6 +234,15 @@ def summarize(results: str | Path) -> list[ExperimentSummary]:
                                      _expectation(experiment, cfg), tuple(sorted(dtypes)), previous,
                                      tuple(all_steps), tuple(cpus)))
     return out
+
+
+def run_returns(rows: list[dict[str, float]], cfg: dict) -> list[float]:
+    """The return a run reports per iteration: its evaluation episodes' mean, or, for an MPC run
+    of several iterations without evaluation episodes (the first assignment's, whose log
+    reports the on-policy paths), the mean return of the episodes it collected."""
+    on_policy = (cfg.get("algorithm", "mpc") == "mpc" and int(cfg.get("num_eval_trajectories", 0)) == 0
+                 and int(cfg.get("num_iters", 1)) > 1)
+    return [r.get("train_return", float("nan")) if on_policy else r["eval_return"] for r in rows]
 
 
 def made_on_previous_task(run: str | Path) -> bool:
@@ -450,7 +459,8 @@ _ALGORITHM_CODE = {"mpc": ("mbrl_lib/planning", "mbrl_lib/experiments/mpc_loop.p
 _TASK_CODE = {"mbrl_lib/Obstacles-v0": "mbrl_lib/envs/obstacles.py",
               "mbrl_lib/Reacher7DOF-v0": "mbrl_lib/envs/reacher7dof.py",
               "mbrl_lib/Reacher7DOFRandomTarget-v0": "mbrl_lib/envs/reacher7dof.py",
-              "mbrl_lib/HalfCheetah-v0": "mbrl_lib/envs/half_cheetah.py"}
+              "mbrl_lib/HalfCheetah-v0": "mbrl_lib/envs/half_cheetah.py",
+              "mbrl_lib/HalfCheetah2017-v0": "mbrl_lib/envs/half_cheetah_2017.py"}
 
 
 def code_paths(cfg: dict) -> tuple[str, ...]:

@@ -57,7 +57,11 @@ def _variant(config: str, key: str, value) -> Experiment:
 
 
 EXPERIMENTS: list[Experiment] = [
-    # Problem 1: the dynamics model alone, and two other settings
+    # The first assignment (2017), on its own cheetah: experiment 1 (the model of the random
+    # data alone, then MPC) and experiment 2 (15 iterations of on-policy aggregation)
+    Experiment("halfcheetah_2017_random", "halfcheetah_2017_random"),
+    Experiment("halfcheetah_2017_onpolicy", "halfcheetah_2017_onpolicy"),
+    # The second assignment. Problem 1: the dynamics model alone, and two other settings
     Experiment("halfcheetah_0_iter", "halfcheetah_0_iter"),
     _variant("halfcheetah_0_iter", "num_layers", 10),
     _variant("halfcheetah_0_iter", "learning_rate", 0.01),

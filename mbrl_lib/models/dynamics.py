@@ -115,6 +115,24 @@ def _extract_arrays(data: Any) -> dict[str, Any]:
     return {k: data[k] for k in ("obs", "act", "next_obs")}
 
 
+class _EpochBatches:
+    """Batches of passes over ``n`` rows: each pass a fresh permutation per member, cut into
+    ``(members, batch_size)`` index blocks (the last block of a pass smaller)."""
+
+    def __init__(self, members: int, n: int, batch_size: int, gen: torch.Generator | None) -> None:
+        self.members, self.n, self.batch_size, self.gen = members, n, batch_size, gen
+        self.perm: Tensor | None = None
+        self.at = n
+
+    def next(self) -> Tensor:
+        if self.at >= self.n:
+            self.perm = torch.stack([torch.randperm(self.n, generator=self.gen) for _ in range(self.members)])
+            self.at = 0
+        block = self.perm[:, self.at : self.at + self.batch_size]
+        self.at += self.batch_size
+        return block
+
+
 class DynamicsModel(nn.Module):
     """Ensemble dynamics model with delta prediction, normalization and its Adam optimizer.
 
@@ -460,8 +478,9 @@ class DynamicsModel(nn.Module):
         patience: int | None = None,
         eval_every: int | None = None,
         progress: bool = False,
+        epochs: int | None = None,
     ) -> TrainResult:
-        """Take ``num_steps`` Adam steps on the ensemble.
+        """Take ``num_steps`` Adam steps on the ensemble (or ``epochs`` passes over the data).
 
         Args:
             data: replay buffer (``.all()`` -> dict) or dict with arrays obs (N, obs_dim),
@@ -479,6 +498,9 @@ class DynamicsModel(nn.Module):
                 (step 0 included) are restored at the end, also without patience.
             eval_every: steps between evaluations (default: num_steps // 20, at least 1).
             progress: show a tqdm progress bar.
+            epochs: instead of ``num_steps`` sampled batches, this many passes over the training
+                rows: each pass a fresh permutation (its own per member) cut into batches of
+                ``batch_size``, the last one smaller, so every row is used once per pass.
 
         The normalizer is not refit here: call :meth:`update_normalizer` on the whole
         buffer first (Algorithm 1). Adam's state carries over from previous calls.
@@ -519,6 +541,10 @@ class DynamicsModel(nn.Module):
             n_val, x_tr, y_tr = 0, x_all, y_all
         n = x_tr.shape[0]
         result.train_size, result.val_size = n, n_val
+        if epochs is not None:
+            epochs = _check_positive_int("epochs", epochs)
+            num_steps = epochs * -(-n // batch_size)
+        passes = _EpochBatches(self.ensemble_size, n, batch_size, gen) if epochs is not None else None
         boot = torch.randint(0, n, (self.ensemble_size, n), generator=gen).to(dev) if bootstrap else None
 
         every = eval_every or max(1, num_steps // 20)
@@ -549,12 +575,13 @@ class DynamicsModel(nn.Module):
         taken = 0
         try:
             for step in range(num_steps):
-                idx = self._draw_batch_indices(n, batch_size, gen).to(dev)
+                idx = (passes.next() if passes is not None else self._draw_batch_indices(n, batch_size, gen)).to(dev)
                 if boot is not None:
                     idx = boot.gather(1, idx)                  # own bootstrap set per member
                 flat = idx.reshape(-1)
-                xb = x_tr.index_select(0, flat).view(self.ensemble_size, batch_size, -1)
-                yb = y_tr.index_select(0, flat).view(self.ensemble_size, batch_size, -1)
+                rows = idx.shape[1]
+                xb = x_tr.index_select(0, flat).view(self.ensemble_size, rows, -1)
+                yb = y_tr.index_select(0, flat).view(self.ensemble_size, rows, -1)
                 total, per = self._member_losses(xb, yb)
                 if not bool(torch.isfinite(total)):   # before the step: the weights stay finite
                     raise NumericalError(

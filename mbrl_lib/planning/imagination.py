@@ -64,7 +64,8 @@ class EnsembleModel(Protocol):
 
 @runtime_checkable
 class RewardTask(Protocol):
-    """What imagination needs of a task (``mbrl_lib.envs.TaskFunctions`` has it)."""
+    """What imagination needs of a task (``mbrl_lib.envs.TaskFunctions`` has it). A task may
+    also have ``plan_reward`` (the same signature as ``reward``), which is then scored instead."""
 
     def reward(self, obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
         """Batched over any leading shape: (*B, obs_dim), (*B, act_dim), (*B, obs_dim) -> (*B,)."""
@@ -253,6 +254,9 @@ def _rollout_block(
         act_steps = act_steps.to(state.dtype)
 
     acc_dtype = _accumulation_dtype(state.dtype)
+    # what the planner maximizes: the task's planning objective where it has one of its own
+    # (TaskFunctions.planning_reward), its reward otherwise
+    score = getattr(task, "plan_reward", task.reward)
     returns = torch.zeros(E * N, dtype=acc_dtype, device=state.device)
     alive = torch.ones(E * N, dtype=torch.bool, device=state.device)
 
@@ -293,7 +297,7 @@ def _rollout_block(
             s_r, a_r, n_r = state.to(acc_dtype), act_t.to(acc_dtype), next_state.to(acc_dtype)
         else:
             s_r, a_r, n_r = state, act_t, next_state
-        rew = task.reward(s_r, a_r, n_r).reshape(E * N)
+        rew = score(s_r, a_r, n_r).reshape(E * N)
         # where, not a multiplication by the mask: a trajectory that diverged after its
         # termination (inf/NaN reward) must not poison the return.
         returns.add_(torch.where(alive, rew, 0.0), alpha=discount**t)
