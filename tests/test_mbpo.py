@@ -277,3 +277,64 @@ def test_branch_and_update_on_cuda():
     resumed.load_state_dict(agent.state_dict())
     batch = mixed_batch(_real_buffer(), model_buf, 32, 0.5, np.random.default_rng(0), device=dev)
     assert resumed.update(batch) == agent.update(batch)
+
+
+# ---------------------------------------------------- the reference's order of operations
+def test_mean_member_rollouts_follow_the_ensembles_mean():
+    model = ShiftModel([0.0, 1.0, 5.0])
+    out = branch_rollouts(model, Task(), known_actor, start_states(4), 2, member="mean")
+    first = start_states(4)
+    act = known_actor(first)
+    expected = first + 0.1 * act.sum(-1, keepdim=True)
+    expected[:, 0] += 2.0                                   # the mean of the offsets 0, 1, 5
+    torch.testing.assert_close(out["next_obs"][:4], expected)
+    with pytest.raises(ValueError, match="member must be 'random' or 'mean'"):
+        branch_rollouts(model, Task(), known_actor, start_states(4), 2, member="median")
+
+
+def test_the_homework_config_gives_the_reference_order_of_operations(monkeypatch):
+    """Before every SAC update: one rollout of length k from one start state of the real
+    buffer, with the ensemble's mean, into the model data; then the update on a batch drawn
+    from real and model data together."""
+    from mbrl_lib.experiments import load_config, mbpo_loop
+
+    k = 3
+    cfg = load_config("halfcheetah_mbpo", [
+        "num_iters=1", "initial_batch_size=120", "batch_size=50", "sac_updates_per_iter=7",
+        "sac_batch_size=16", "num_agent_train_steps_per_iter=3", "num_eval_trajectories=1", "ep_len=30",
+        "num_envs=2", "hidden_size=8", "progress=false", "num_threads=1", f"mbpo_rollout_length={k}"])
+    assert (cfg.mbpo_rollout_member, cfg.mbpo_rollout_chunk, cfg.mbpo_rollouts_per_update) == ("mean", 1, 1)
+    assert (cfg.sac_num_layers, cfg.sac_hidden_size, cfg.mbpo_real_ratio) == (3, 128, None)
+    algo = mbpo_loop.MBPO(cfg, torch.device("cpu"))
+    events, real_branch = [], mbpo_loop.branch_rollouts
+
+    def branch(model, task, actor, start, length, gen, report=None, member="random"):
+        out = real_branch(model, task, actor, start, length, gen, report=report, member=member)
+        # the ensemble's mean of the members' predictions, recomputed here
+        mean = model.predict_members(out["obs"].expand(model.ensemble_size, *out["obs"].shape),
+                                     out["act"].expand(model.ensemble_size, *out["act"].shape)).mean(0)
+        torch.testing.assert_close(out["next_obs"], mean)
+        real_obs = torch.as_tensor(algo.real.all()["obs"])
+        assert (real_obs == start[0]).all(dim=1).any()           # the start state is a real one
+        events.append(("rollout", start.shape[0], member, out["obs"].shape[0]))
+        return out
+
+    real_update = algo.agent.update
+
+    def update(batch):
+        events.append(("update", len(algo.imagined)))
+        return real_update(batch)
+
+    monkeypatch.setattr(mbpo_loop, "branch_rollouts", branch)
+    monkeypatch.setattr(algo.agent, "update", update)
+    from mbrl_lib.experiments.common import Stopwatch
+
+    algo.iteration(0, Stopwatch())
+    assert events == [e for u in range(7) for e in (("rollout", 1, "mean", k), ("update", k * (u + 1)))]
+    # a chunk of updates (the faster option) branches all their rollouts before the first of them
+    cfg.mbpo_rollout_chunk, cfg.sac_updates_per_iter = 5, 5
+    algo, events[:] = mbpo_loop.MBPO(cfg, torch.device("cpu")), []
+    real_update = algo.agent.update
+    monkeypatch.setattr(algo.agent, "update", update)
+    algo.iteration(0, Stopwatch())
+    assert events[0] == ("rollout", 5, "mean", 5 * k) and [e[0] for e in events[1:]] == ["update"] * 5

@@ -96,7 +96,9 @@ def test_an_unfinished_committed_run_can_be_continued(run):
     else:
         assert ckpt.collected is None, f"{ckpt.path.name} holds a data collection but is not named so"
     info = json.loads((run / "run_info.json").read_text())
-    assert info["segments"] and all(s["stopped"] in ("budget", "finished") for s in info["segments"])
+    # stopped at an iteration boundary by its budget, or by a signal at a safe point: either
+    # way the checkpoint above is verified (a segment left "running" was killed: look first)
+    assert info["segments"] and all(s["stopped"] in ("budget", "finished", "signal") for s in info["segments"])
     # its buffers load in either file layout (mbrl_lib.data.storage reads the older one too)
     for path in ckpt.path.glob("*.npz"):
         rows, _ = storage.read(path)

@@ -62,6 +62,18 @@ def _empty(obs_dim: int, act_dim: int, device: torch.device | str | None, dtype:
     }
 
 
+def _mean_member_step(
+    model: EnsembleModel, obs: Tensor, act: Tensor, sample: bool, generator: torch.Generator | None
+) -> Tensor:
+    """Next states (n, obs_dim): the mean over the ensemble's members of their predictions (each
+    member sees every row; E times the work of :func:`_random_member_step`)."""
+    num_members = int(model.ensemble_size)
+    pred = model.predict_members(obs.unsqueeze(0).expand(num_members, *obs.shape),
+                                 act.unsqueeze(0).expand(num_members, *act.shape), sample=sample,
+                                 generator=generator)
+    return pred.mean(dim=0)
+
+
 def _random_member_step(
     model: EnsembleModel, obs: Tensor, act: Tensor, sample: bool, generator: torch.Generator | None
 ) -> Tensor:
@@ -105,11 +117,14 @@ def branch_rollouts(
     generator: torch.Generator | None = None,
     sample: bool = True,
     report: dict[str, int] | None = None,
+    member: str = "random",
 ) -> dict[str, Tensor]:
     """Roll the current policy out through the learned model from B start states, all at once.
 
     At every step: ``a = actor_fn(s)``; ``s' = f_e(s, a)`` with a fresh uniformly random ensemble
-    member e per rollout (one batched call, see :func:`_random_member_step`); ``r`` and
+    member e per rollout (one batched call, see :func:`_random_member_step`), or, with
+    ``member="mean"``, ``s'`` the mean of every member's prediction (the second assignment's
+    reference code); ``r`` and
     ``terminated`` from the task's batched functions. A rollout whose transition is terminal is
     kept up to and including that transition (stored with ``terminated=True``) and then stopped;
     the others go on, so the result holds ``B * length`` transitions when nothing terminates and
@@ -129,6 +144,8 @@ def branch_rollouts(
         report: if given, ``report["nonfinite_dropped"]`` counts the transitions whose next
             state or reward was NaN or infinite. Such a transition is never returned (it would
             poison the agent's buffer) and its rollout stops there.
+        member: ``"random"`` (MBPO's paper: a random member per rollout and step) or ``"mean"``
+            (the members' mean prediction).
 
     Returns:
         dict of tensors, N <= B * length rows ordered step by step (all step-0 transitions,
@@ -137,6 +154,8 @@ def branch_rollouts(
     """
     if isinstance(length, bool) or not isinstance(length, (int, np.integer)) or length < 0:
         raise ValueError(f"branch_rollouts: length must be an int >= 0, got {length!r}")
+    if member not in ("random", "mean"):
+        raise ValueError(f"branch_rollouts: member must be 'random' or 'mean', got {member!r}")
     device = getattr(model, "device", None)
     dtype = getattr(model, "dtype", torch.float32)
     obs = torch.as_tensor(start_obs, device=device, dtype=dtype)
@@ -154,7 +173,10 @@ def branch_rollouts(
                 f"branch_rollouts: actor_fn must return shape ({obs.shape[0]}, act_dim), got {tuple(act.shape)}"
             )
         act_dim = act.shape[1]
-        next_obs = _random_member_step(model, obs, act, sample, generator)
+        if member == "mean":
+            next_obs = _mean_member_step(model, obs, act, sample, generator)
+        else:
+            next_obs = _random_member_step(model, obs, act, sample, generator)
         rew = task.reward(obs, act, next_obs).to(dtype)
         term = task.terminated(obs, act, next_obs).to(torch.bool)
         if rew.shape != (obs.shape[0],) or term.shape != (obs.shape[0],):

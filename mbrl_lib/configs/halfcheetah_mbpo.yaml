@@ -6,3 +6,6 @@ num_layers: 2
 hidden_size: 250
 num_agent_train_steps_per_iter: 1500
 mbpo_rollout_length: 10
+# the reference's rollouts: the ensemble's mean, one rollout before every SAC update
+mbpo_rollout_member: mean
+mbpo_rollout_chunk: 1

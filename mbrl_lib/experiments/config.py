@@ -167,6 +167,14 @@ class ExperimentConfig:
     single agent replay buffer does."""
     mbpo_model_buffer_size: int = 1_000_000
     """Model transitions kept (oldest dropped first)."""
+    mbpo_rollout_member: Literal["mean", "random"] = "mean"
+    """Which prediction a model rollout follows: the ensemble's mean (the second assignment's
+    reference code) or a random member per rollout and step (MBPO's paper)."""
+    mbpo_rollout_chunk: int = 1
+    """SAC updates whose model rollouts are branched together, before the first of them: 1 is
+    the reference's order (before every update, its rollouts from start states of that moment,
+    with the actor of that moment); a larger chunk branches ``chunk x mbpo_rollouts_per_update``
+    rollouts at once with the actor at the chunk's start (faster, not the reference)."""
 
     # --- machinery
     device: str = "cpu"
@@ -184,6 +192,7 @@ class ExperimentConfig:
             "mppi_num_iters",
             "num_particles", "sac_hidden_size", "sac_num_layers", "sac_num_critics",
             "sac_batch_size", "num_threads", "mbpo_rollouts_per_update", "mbpo_model_buffer_size",
+            "mbpo_rollout_chunk",
         ]
         for key in positive:
             if getattr(self, key) < 1:

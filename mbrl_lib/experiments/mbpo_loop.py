@@ -6,13 +6,18 @@
         if rollout length > 0: fit the normalizer on D_env, train the ensemble (warm start)
         repeat sac_updates_per_iter times:
             branch mbpo_rollouts_per_update model rollouts of length k from states of D_env,
-            actions from the current actor, into D_model
-            one SAC update on a batch from D_env and D_model
+            actions from the current actor, next states the ensemble's mean, into D_model
+            one SAC update on a batch drawn uniformly from D_env u D_model
         evaluate the deterministic actor; log; checkpoint
 
-Rollout length 0 is model-free SAC, 1 is Dyna-style, 10 is the assignment's MBPO. Rollouts are
-branched in chunks (``ROLLOUT_CHUNK`` updates' worth at once, one batched tensor program per
-model step) instead of one per update; within a chunk the actor is the one at the chunk's start.
+Rollout length 0 is model-free SAC, 1 is Dyna-style, 10 is the assignment's MBPO. That is the
+order of the assignment's reference code: one rollout from one real start state before every
+update, into the agent's one replay buffer of real and model data (sampling uniformly from
+D_env u D_model is that buffer, which never fills here: the number of real rows in a batch is
+binomial, as from one buffer). Two choices are kept as options, to be measured against it:
+``mbpo_rollout_member: random`` (a random member per step, MBPO's paper) and
+``mbpo_rollout_chunk`` > 1 (the rollouts of that many updates branched in one batch with the
+actor at the chunk's start, faster).
 The whole procedure is :meth:`MBPO.iteration`, top to bottom; resume, time budget,
 checkpoints and logs are the shared skeleton's (:mod:`mbrl_lib.experiments.skeleton`).
 """
@@ -43,9 +48,6 @@ from mbrl_lib.experiments.config import ExperimentConfig
 from mbrl_lib.experiments.model_fit import build_model, fit_dynamics
 from mbrl_lib.experiments.run_folder import Checkpoint, RunFolder
 from mbrl_lib.experiments.skeleton import Algorithm, run_iterations
-
-ROLLOUT_CHUNK = 100
-"""SAC updates whose model rollouts are branched together in one batch."""
 
 
 def build_agent(cfg: ExperimentConfig, task, device: torch.device) -> SACAgent:
@@ -117,14 +119,19 @@ class MBPO(Algorithm):
         branched: dict[str, int] = {}
         bar = tqdm(range(cfg.sac_updates_per_iter), desc=f"iter {it} SAC", leave=False, disable=not cfg.progress)
         for u in bar:
-            if imagined is not None and u % ROLLOUT_CHUNK == 0:
-                n_branch = min(ROLLOUT_CHUNK, cfg.sac_updates_per_iter - u) * cfg.mbpo_rollouts_per_update
+            chunk = cfg.mbpo_rollout_chunk
+            if imagined is not None and u % chunk == 0:
+                n_branch = min(chunk, cfg.sac_updates_per_iter - u) * cfg.mbpo_rollouts_per_update
                 start = torch.as_tensor(real.sample(n_branch, rng)["obs"], device=self.device)
                 with torch.no_grad():   # diverged branches are dropped and counted (branched)
-                    imagined.add(branch_rollouts(model, task, agent.act_tensor, start, k, gen, report=branched))
-            if cfg.mbpo_real_ratio is None:  # one agent buffer holding both, as in the assignment
-                n_model = 0 if imagined is None else len(imagined)
-                ratio = len(real) / (len(real) + n_model)
+                    imagined.add(branch_rollouts(model, task, agent.act_tensor, start, k, gen, report=branched,
+                                                 member=cfg.mbpo_rollout_member))
+            if imagined is None:             # model-free SAC: real data only
+                ratio = 1.0
+            elif cfg.mbpo_real_ratio is None:  # one agent buffer holding both, as in the assignment
+                # B uniform draws from one buffer of both: a binomial number of them are real
+                share = len(real) / (len(real) + len(imagined))
+                ratio = rng.binomial(cfg.sac_batch_size, share) / cfg.sac_batch_size
             else:
                 ratio = cfg.mbpo_real_ratio
             batch = mixed_batch(real, imagined, cfg.sac_batch_size, ratio, rng, gen, device=self.device)
