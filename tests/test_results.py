@@ -249,3 +249,14 @@ def test_committed_cheetah_runs_record_their_planning_compute(experiment):
     for run in runs:
         total = cumulative_planning_gflop(run)
         assert np.all(np.diff(total) > 0), run  # every iteration plans
+
+
+def test_a_runs_code_paths_hold_its_own_config_chain_only():
+    from mbrl_lib.experiments.report import code_paths
+
+    paths = code_paths({"env_id": "mbrl_lib/Reacher7DOF-v0", "name": "reacher_ablation", "algorithm": "mpc"})
+    assert "mbrl_lib/envs/reacher7dof.py" in paths and "mbrl_lib/planning" in paths
+    assert {p for p in paths if p.startswith("mbrl_lib/configs")} == {
+        "mbrl_lib/configs/reacher_ablation.yaml", "mbrl_lib/configs/reacher_multi_iter.yaml"}   # its base
+    # a config that is not shipped (a YAML elsewhere, or a renamed one): every config counts
+    assert "mbrl_lib/configs" in code_paths({"name": "my_own_experiment"})

@@ -452,7 +452,7 @@ def _planning_dtypes(run: Path, run_cfg: dict) -> set[str]:
 # the shared code of its loop (edits that cannot reach a result, such as comments and docstrings,
 # are left out by run_folder.changed_since).
 _SHARED_CODE = ("mbrl_lib/envs/tasks.py", "mbrl_lib/envs/_common.py", "mbrl_lib/data", "mbrl_lib/models",
-                "mbrl_lib/experiments/common.py", "mbrl_lib/experiments/config.py", "mbrl_lib/configs")
+                "mbrl_lib/experiments/common.py", "mbrl_lib/experiments/config.py")
 _ALGORITHM_CODE = {"mpc": ("mbrl_lib/planning", "mbrl_lib/experiments/mpc_loop.py"),
                    "mbpo": ("mbrl_lib/agents", "mbrl_lib/experiments/mbpo_loop.py",
                             "mbrl_lib/experiments/mpc_loop.py")}
@@ -463,10 +463,32 @@ _TASK_CODE = {"mbrl_lib/Obstacles-v0": "mbrl_lib/envs/obstacles.py",
               "mbrl_lib/HalfCheetah2017-v0": "mbrl_lib/envs/half_cheetah_2017.py"}
 
 
+def _config_files(name: str) -> tuple[str, ...]:
+    """The shipped YAML files a config of this name is made of: its own and those its ``base``
+    chain loads; the whole configs folder when ``name`` is not a shipped config (a run of a
+    YAML file elsewhere) or a file does not parse."""
+    from mbrl_lib.experiments.config import CONFIG_DIR
+
+    files: list[str] = []
+    while name:
+        path = CONFIG_DIR / f"{name}.yaml"
+        if not path.exists() or f"mbrl_lib/configs/{path.name}" in files:
+            return ("mbrl_lib/configs",)
+        files.append(f"mbrl_lib/configs/{path.name}")
+        try:
+            name = (yaml.safe_load(path.read_text()) or {}).get("base")
+        except yaml.YAMLError:
+            return ("mbrl_lib/configs",)
+    return tuple(files)
+
+
 def code_paths(cfg: dict) -> tuple[str, ...]:
-    """The repository paths whose changes can change the results of a run with config ``cfg``."""
+    """The repository paths whose changes can change the results of a run with config ``cfg``:
+    its task's module, the shared code, its algorithm's, and the config files it was built from
+    (a change to another experiment's YAML cannot change it)."""
     task = _TASK_CODE.get(cfg.get("env_id", ""), "mbrl_lib/envs")
-    return (task, *_SHARED_CODE, *_ALGORITHM_CODE.get(cfg.get("algorithm", "mpc"), ()))
+    return (task, *_SHARED_CODE, *_ALGORITHM_CODE.get(cfg.get("algorithm", "mpc"), ()),
+            *_config_files(str(cfg.get("name", ""))))
 
 
 @dataclass(frozen=True)
