@@ -396,3 +396,20 @@ def test_time_spent_stopped_is_not_run_time(tmp_path):
     assert max(r["iter_seconds"] for r in rows[1:]) < 3.5, [r["iter_seconds"] for r in rows]
     # the run's own clock: what it spent after iteration 0 is the parent's time less the stop
     assert rows[-1]["wall_seconds"] < rows[0]["wall_seconds"] + outside - 2.5
+
+
+def test_a_run_folder_that_cannot_be_made_is_one_line_saying_the_run_did_not_start(tmp_path, capsys,
+                                                                                   monkeypatch):
+    # a folder the user may not write into (root may write anywhere, so the refusal is made here)
+    out = tmp_path / "not_mine" / "run"
+    real_mkdir = Path.mkdir
+
+    def mkdir(self, *a, **k):
+        if out.parent in (self, *self.parents):
+            raise PermissionError(errno.EACCES, "Permission denied", str(self))
+        return real_mkdir(self, *a, **k)
+    monkeypatch.setattr(Path, "mkdir", mkdir)
+    assert mbrl(run_args(out, 3)) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Permission denied (EACCES)" in err and "the run did not start" in err
+    assert "give the same command again" in err and "--resume" not in err

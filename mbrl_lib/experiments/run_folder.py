@@ -187,6 +187,9 @@ class RunFolder:
         kept = (f"the last verified checkpoint is {newest}" if newest is not None
                 else "the run has no checkpoint yet, so a resume starts it from iteration 0")
         advice = STORAGE_ERRNOS.get(err.errno, "fix the cause")
+        if not self.config_path.exists():        # the run never started: nothing to resume
+            return StorageError(f"cannot write {where}: {err.strerror or err} ({name}); the run did not "
+                                f"start. To run it, {advice} and give the same command again")
         return StorageError(f"cannot write {where}: {err.strerror or err} ({name}); {kept}. "
                             f"To continue, {advice} and run: mbrl run --resume {self.root}")
 
