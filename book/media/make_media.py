@@ -13,10 +13,13 @@ Outputs (next to this file):
 * ``cheetah_mpc.gif``: 300 steps (3 s, shown in real time) of the half-cheetah under
   learned-model MPC, rendered headless by MuJoCo (``MUJOCO_GL=egl``) with the model's
   tracking camera; the model saw 20,000 random steps only.
+* ``reacher_mpc.gif``: one 200-step episode (4 s, shown in real time) of the second
+  assignment's 7-joint arm (task revision 3: the assignment's masses) reaching the fixed target
+  under learned-model MPC with the config's settings; the model saw 5,000 random steps only.
 
 Usage::
 
-    MUJOCO_GL=egl .venv/bin/python book/media/make_media.py [--seed 0] [--only obstacles|cheetah]
+    MUJOCO_GL=egl .venv/bin/python book/media/make_media.py [--seed 0] [--only obstacles|cheetah|reacher]
 
 Everything is seeded by ``--seed``; torch uses ``--threads`` threads (default 2, the book's
 machine has 2 cores). About 3-5 minutes on 2 cores.
@@ -318,6 +321,42 @@ def make_cheetah_gif(seed: int, out: Path, num_steps: int = 300, every: int = 3,
             "random_steps": random_steps, "train_steps": train_steps}
 
 
+def make_reacher_gif(seed: int, out: Path, every: int = 2) -> dict:
+    """Train on random reacher data (the config's 5,000 steps and 1,000 training steps, as its
+    iteration 0), then film one MPC episode of 200 steps with the config's planner."""
+    from mbrl_lib.envs import task_revision
+
+    cfg = load_config("reacher_multi_iter", seed=seed)
+    task = get_task(cfg.env_id)
+    buffer = ReplayBuffer(task.obs_dim, task.act_dim, cfg.initial_batch_size + 1000)
+    collect_random(cfg, cfg.initial_batch_size, buffer)
+    model = build_model(cfg, task.obs_dim, task.act_dim, torch.device("cpu"))
+    loss = fit_dynamics(cfg, model, buffer, 0, [])
+    policy = build_mpc_policy(cfg, model, task, stream_seed(cfg.seed, 0, "eval"))
+    env = gym.make(cfg.env_id, render_mode="rgb_array", width=320, height=320)
+    obs, _ = env.reset(seed=stream_seed(cfg.seed, 0, "eval"))
+    dt = float(env.unwrapped.dt)  # seconds per action (0.02: two physics steps)
+    frames: list[np.ndarray] = []
+    ret, distances = 0.0, []
+    steps = int(task.episode_length)
+    for t in range(1, steps + 1):
+        obs, rew, _, _, info = env.step(policy(obs[None])[0])
+        ret += float(rew)
+        distances.append(info["distance"])
+        if t % every == 0:
+            frames.append(overlay_text(env.render(), f"MPC step {t:3d}   {t * dt:4.2f} s   "
+                                                     f"distance {info['distance']:.3f} m"))
+    env.close()
+    gif = out / "reacher_mpc.gif"
+    size = save_gif(gif, frames, fps=1.0 / (every * dt), colors=128)
+    return {"file": gif, "bytes": size, "frames": len(frames), "return": ret, "steps": steps,
+            "seconds_shown": steps * dt, "final_distance": float(distances[-1]),
+            "min_distance": float(min(distances)), "model_loss": loss,
+            "num_sequences": cfg.mpc_num_action_sequences, "horizon": cfg.mpc_horizon,
+            "ensemble_size": cfg.ensemble_size, "random_steps": cfg.initial_batch_size,
+            "train_steps": cfg.num_agent_train_steps_per_iter, "task_revision": task_revision(cfg.env_id)}
+
+
 def _commit() -> str:
     """The git commit of the library that made the media ("+dirty" if the tree had changes)."""
     root = MEDIA_DIR.parents[1]
@@ -344,7 +383,7 @@ def write_facts(out: Path, key: str, result: dict, seed: int) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seed", type=int, default=0, help="seeds data, models, planners and episodes")
-    parser.add_argument("--only", choices=["obstacles", "cheetah"], help="make just one of the GIFs")
+    parser.add_argument("--only", choices=["obstacles", "cheetah", "reacher"], help="make just one of the GIFs")
     parser.add_argument("--out", type=Path, default=MEDIA_DIR, help="output folder (default: book/media)")
     parser.add_argument("--threads", type=int, default=2,
                         help="torch threads (default 2; the results depend on it in the last bits)")
@@ -372,6 +411,13 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['return']:.1f}, mean forward velocity {r['mean_velocity']:.2f} m/s (last 50 steps "
               f"{r['final_velocity']:.2f}), final x {r['x_final']:.2f} m; model loss {r['model_loss']:.4f}; "
               f"{time.perf_counter() - t0:.0f} s", flush=True)
+    if args.only in (None, "reacher"):
+        t0 = time.perf_counter()
+        r = make_reacher_gif(args.seed, args.out)
+        write_facts(args.out, "reacher", r, args.seed)
+        print(f"made {r['file']}: {r['bytes'] / 1e6:.2f} MB, {r['frames']} frames; {r['steps']}-step return "
+              f"{r['return']:.1f}, final distance {r['final_distance']:.3f} m (closest {r['min_distance']:.3f}); "
+              f"model loss {r['model_loss']:.4f}; {time.perf_counter() - t0:.0f} s", flush=True)
     return 0
 
 
