@@ -132,6 +132,16 @@ def collect_random(cfg: ExperimentConfig, num_steps: int, buffer: ReplayBuffer) 
     buffer.add_trajectory(res.transitions)
 
 
+def model_of_random_data(cfg: ExperimentConfig, num_steps: int):
+    """(task, model, final loss): the config's model fitted on ``num_steps`` random steps
+    (Algorithm 1's iteration 0)."""
+    task = get_task(cfg.env_id)
+    buffer = ReplayBuffer(task.obs_dim, task.act_dim, num_steps + 1000)
+    collect_random(cfg, num_steps, buffer)
+    model = build_model(cfg, task.obs_dim, task.act_dim, torch.device("cpu"))
+    return task, model, fit_dynamics(cfg, model, buffer, 0, [])
+
+
 def save_gif(path: Path, frames: list[np.ndarray], fps: float, colors: int | None = None) -> int:
     """Write an endlessly looping GIF; returns its size in bytes (fails above 2 MB).
 
@@ -176,11 +186,7 @@ def make_obstacles_gif(seed: int, out: Path, num_sequences: int = 500, num_drawn
                    f"mpc_num_action_sequences={num_sequences}"],
         seed=seed,
     )
-    task = get_task(cfg.env_id)
-    buffer = ReplayBuffer(task.obs_dim, task.act_dim, cfg.initial_batch_size + 1000)
-    collect_random(cfg, cfg.initial_batch_size, buffer)
-    model = build_model(cfg, task.obs_dim, task.act_dim, torch.device("cpu"))
-    loss = fit_dynamics(cfg, model, buffer, 0, [])
+    task, model, loss = model_of_random_data(cfg, cfg.initial_batch_size)
 
     policy = build_mpc_policy(cfg, model, task, stream_seed(cfg.seed, 0, "eval"))
     recorder = record_planner_calls(policy)
@@ -286,11 +292,7 @@ def make_cheetah_gif(seed: int, out: Path, num_steps: int = 300, every: int = 3,
                    "mpc_horizon=15", "ensemble_size=3"],
         seed=seed,
     )
-    task = get_task(cfg.env_id)
-    buffer = ReplayBuffer(task.obs_dim, task.act_dim, random_steps + 1000)
-    collect_random(cfg, random_steps, buffer)
-    model = build_model(cfg, task.obs_dim, task.act_dim, torch.device("cpu"))
-    loss = fit_dynamics(cfg, model, buffer, 0, [])
+    task, model, loss = model_of_random_data(cfg, random_steps)
 
     policy = build_mpc_policy(cfg, model, task, stream_seed(cfg.seed, 0, "eval"))
     env = gym.make(cfg.env_id, render_mode="rgb_array", width=320, height=240)
@@ -327,11 +329,7 @@ def make_reacher_gif(seed: int, out: Path, every: int = 2) -> dict:
     from mbrl_lib.envs import task_revision
 
     cfg = load_config("reacher_multi_iter", seed=seed)
-    task = get_task(cfg.env_id)
-    buffer = ReplayBuffer(task.obs_dim, task.act_dim, cfg.initial_batch_size + 1000)
-    collect_random(cfg, cfg.initial_batch_size, buffer)
-    model = build_model(cfg, task.obs_dim, task.act_dim, torch.device("cpu"))
-    loss = fit_dynamics(cfg, model, buffer, 0, [])
+    task, model, loss = model_of_random_data(cfg, cfg.initial_batch_size)
     policy = build_mpc_policy(cfg, model, task, stream_seed(cfg.seed, 0, "eval"))
     env = gym.make(cfg.env_id, render_mode="rgb_array", width=320, height=320)
     obs, _ = env.reset(seed=stream_seed(cfg.seed, 0, "eval"))
