@@ -12,11 +12,12 @@ export PYDEVD_DISABLE_FILE_VALIDATION := 1
 # idle OpenMP threads sleep instead of spinning: spinning threads slow everything else on 2 cores
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: help venv book test test-unit test-notebooks test-book test-browser install-chromium vendor-js lab notebooks bench media report clean
+.PHONY: help venv book test test-fast test-checks test-unit test-notebooks test-book test-browser install-chromium vendor-js lab notebooks bench media report clean
 
 help:
 	@echo "make book       build the HTML book into _build/html (creates .venv first if needed)"
-	@echo "make test       unit tests, notebook regression tests (nbval), book build with warnings as errors, browser test"
+	@echo "make test       everything CI checks: ruff, unit tests and doctests, every notebook under nbval, book build with warnings as errors, browser test"
+	@echo "make test-fast  the inner loop (about a minute): ruff and the unit tests not marked slow"
 	@echo "make test-browser  every page of the built book in headless Chromium, offline (screenshots in tests/browser/screenshots/)"
 	@echo "make lab        open the notebooks in JupyterLab"
 	@echo "make notebooks  re-execute every notebook in place (commits their outputs)"
@@ -38,22 +39,49 @@ book: $(STAMP)
 	$(VENV)/bin/jupyter-book build . --path-output . -q
 	@echo "Book built: $(CURDIR)/_build/html/index.html"
 
+# Two pytest workers, one per core (pytest-xdist). --dist loadfile keeps each test file, and each
+# notebook with its kernel, on one worker; the files are handed out in the order given, longest
+# first, so that the two workers finish together. Every process runs one torch thread
+# (MBRL_NUM_THREADS for the notebooks' kernels).
+XDIST := -n 2 --dist loadfile --no-loadscope-reorder
+PYTEST := MBRL_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(VENV)/bin/pytest -q -p no:cacheprovider
+# Chapter 01 is left out of the lax run: the strict run below checks every one of its outputs.
+# The others longest first; a notebook not named here still runs (appended at the end).
+STRICT_NOTEBOOK := notebooks/01_simulation_lemma.ipynb
+LONGEST_FIRST := $(patsubst %,notebooks/%.ipynb,06_mbpo 04_ablations 08_beyond 03_mpc 05_cem 02_dynamics_models 07_results 00_getting_started)
+LAX_NOTEBOOKS := $(LONGEST_FIRST) $(filter-out $(LONGEST_FIRST) $(STRICT_NOTEBOOK),$(sort $(wildcard notebooks/*.ipynb)))
+SLOW_TESTS := tests/test_packaging.py tests/test_one_writer.py tests/test_robustness.py tests/test_sweep.py
+
 test: $(STAMP)
-	$(MAKE) test-unit
-	$(MAKE) test-notebooks
+	$(MAKE) test-checks
 	$(MAKE) test-book
 	$(MAKE) test-browser
 
+# The unit tests and the notebooks in one two-worker session, so that neither core waits for the
+# other stage; then the strict run of chapter 01 beside the docstrings' examples.
+test-checks: $(STAMP)
+	$(VENV)/bin/ruff check mbrl_lib tests benchmarks book/media notebooks
+	$(PYTEST) $(XDIST) --nbval-lax --nbval-cell-timeout=600 \
+	  $(firstword $(LAX_NOTEBOOKS)) $(SLOW_TESTS) $(wordlist 2,99,$(LAX_NOTEBOOKS)) tests
+	@# the theory chapter is deterministic numpy: every one of its outputs must match; and the
+	@# docstrings' examples run as written
+	$(PYTEST) $(XDIST) --nbval $(STRICT_NOTEBOOK) --doctest-modules mbrl_lib
+
+# The inner loop: ruff and the unit tests that are not marked slow (no notebooks, no book).
+test-fast: $(STAMP)
+	$(VENV)/bin/ruff check mbrl_lib tests benchmarks book/media notebooks
+	$(PYTEST) $(XDIST) -m "not slow" tests
+
 test-unit: $(STAMP)
 	$(VENV)/bin/ruff check mbrl_lib tests benchmarks book/media notebooks
-	$(VENV)/bin/pytest -q -p no:cacheprovider tests
+	$(PYTEST) $(XDIST) tests
 	@# the docstrings' examples run as written
-	$(VENV)/bin/pytest -q -p no:cacheprovider --doctest-modules mbrl_lib
+	$(PYTEST) --doctest-modules mbrl_lib
 
 test-notebooks: $(STAMP)
-	$(VENV)/bin/pytest -q -p no:cacheprovider --nbval-lax --nbval-cell-timeout=600 notebooks/
+	$(PYTEST) $(XDIST) --nbval-lax --nbval-cell-timeout=600 $(LAX_NOTEBOOKS)
 	@# the theory chapter is deterministic numpy: every one of its outputs must match
-	$(VENV)/bin/pytest -q -p no:cacheprovider --nbval notebooks/01_simulation_lemma.ipynb
+	$(PYTEST) --nbval $(STRICT_NOTEBOOK)
 
 test-book: $(STAMP)
 	rm -rf _build/html _build/.doctrees

@@ -508,6 +508,7 @@ def test_render_rgb_array(env_id, gl_available):
     env.close()
 
 
+@pytest.mark.slow  # EGL rendering, several seconds: make test runs it, make test-fast does not
 def test_rendering_then_training_does_not_crash(gl_available):
     """Rendering with Mesa's EGL, then building a torch optimizer (which imports triton) must not
     segfault: run in a fresh interpreter so a crash fails this test instead of the session."""

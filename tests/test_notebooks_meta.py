@@ -122,3 +122,25 @@ def test_glued_text_renders_as_written(nb):
                 value = text   # shown as it is
             assert isinstance(value, str | int | float), f"{nb.name} cell {i}: glue {name!r} shows as {value!r}"
             assert "`" not in str(value), f"{nb.name} cell {i}: glue {name!r} has backticks, shown literally"
+
+
+def test_make_test_runs_every_notebook_once_and_chapter_01_strictly():
+    # make test names the notebooks itself (longest first, for the two workers): a notebook
+    # added later must still run, and chapter 01 runs strictly, once.
+    import shutil
+    import subprocess
+
+    if shutil.which("make") is None:
+        pytest.skip("make is not installed")
+    dry = subprocess.run(["make", "-s", "-n", "test-checks"], cwd=ROOT, capture_output=True, text=True,
+                         env={"PATH": "/usr/bin:/bin", "HOME": str(ROOT)}, timeout=60)
+    assert dry.returncode == 0, dry.stderr
+    runs = [line for line in dry.stdout.replace("\\\n", " ").splitlines() if "pytest" in line]
+    lax = [line for line in runs if "--nbval-lax" in line]
+    strict = [line for line in runs if "--nbval " in line]
+    assert len(lax) == 1 and len(strict) == 1, runs
+    in_lax = re.findall(r"notebooks/(\w+)\.ipynb", lax[0])
+    in_strict = re.findall(r"notebooks/(\w+)\.ipynb", strict[0])
+    assert in_strict == ["01_simulation_lemma"]
+    assert sorted(in_lax + in_strict) == [nb.stem for nb in NOTEBOOKS]   # each once
+    assert "-n 2" in lax[0] and "--dist loadfile" in lax[0]

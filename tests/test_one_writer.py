@@ -118,6 +118,7 @@ def test_the_lock_names_its_holder_and_nests_within_a_process(tmp_path):
     assert run_lock.holder(folder) is None
 
 
+@pytest.mark.slow  # real processes, several seconds: make test runs it, make test-fast does not
 def test_two_resumes_of_one_folder_one_runs_the_other_exits_2_naming_the_holder(tmp_path, uninterrupted):
     out = tmp_path / "run"
     first = start_slow(tmp_path, 0.6, run_args(out, 3))
@@ -138,6 +139,7 @@ def test_two_resumes_of_one_folder_one_runs_the_other_exits_2_naming_the_holder(
     same_metrics(read_metrics(out / "metrics.csv"), uninterrupted[3])
 
 
+@pytest.mark.slow  # real processes, several seconds: make test runs it, make test-fast does not
 def test_kill_9_of_the_holder_leaves_no_stale_lock(tmp_path, uninterrupted):
     out = tmp_path / "run"
     holder = start_slow(tmp_path, 0.6, run_args(out, 3))
@@ -171,6 +173,7 @@ QUEUE_DRIVER = textwrap.dedent('''
 ''')
 
 
+@pytest.mark.slow  # real processes, several seconds: make test runs it, make test-fast does not
 def test_two_reproduce_queues_in_one_results_folder_make_each_run_once(tmp_path):
     driver = tmp_path / "queue_driver.py"
     driver.write_text(QUEUE_DRIVER)
@@ -193,6 +196,7 @@ def test_two_reproduce_queues_in_one_results_folder_make_each_run_once(tmp_path)
                      read_metrics(alone / name / "seed1" / "metrics.csv"))
 
 
+@pytest.mark.slow  # real processes, several seconds: make test runs it, make test-fast does not
 def test_report_and_plot_read_a_locked_run_and_mark_it_under_way(tmp_path, capsys):
     from mbrl_lib.experiments.plots import _label_of
     from mbrl_lib.experiments.report import unfinished_table
@@ -293,6 +297,7 @@ def _mount_tmpfs(path: Path, size: str) -> bool:
     return done.returncode == 0
 
 
+@pytest.mark.slow  # real processes, several seconds: make test runs it, make test-fast does not
 def test_a_run_on_a_full_tmpfs_stops_with_one_line_and_resumes_once_space_is_back(tmp_path, uninterrupted):
     disk = tmp_path / "disk"
     if not _mount_tmpfs(disk, "120k"):
@@ -318,6 +323,7 @@ def test_a_run_on_a_full_tmpfs_stops_with_one_line_and_resumes_once_space_is_bac
 SIGTERM_DELAYS = [round(float(d), 2) for d in np.random.default_rng(48).uniform(0.0, 2.0, size=2)]
 
 
+@pytest.mark.slow  # real processes, several seconds: make test runs it, make test-fast does not
 @pytest.mark.parametrize("delay", SIGTERM_DELAYS)
 def test_sigterm_stops_gracefully_and_the_resume_gives_the_same_run(delay, tmp_path, uninterrupted):
     out = tmp_path / "run"
@@ -351,6 +357,7 @@ SIGNAL_IN_CHECKPOINT_DRIVER = textwrap.dedent('''
 ''')
 
 
+@pytest.mark.slow  # real processes, several seconds: make test runs it, make test-fast does not
 def test_a_signal_during_a_checkpoint_write_waits_for_its_end(tmp_path, uninterrupted):
     from mbrl_lib.experiments.run_folder import verify_checkpoint
 
@@ -378,6 +385,7 @@ def test_the_clock_counts_a_gap_without_cpu_as_stopped_only():
     assert clock._count_gap(1.5, 0.0) == 0.0              # too short to tell
 
 
+@pytest.mark.slow  # real processes, several seconds: make test runs it, make test-fast does not
 def test_time_spent_stopped_is_not_run_time(tmp_path):
     out = tmp_path / "run"
     proc = start_slow(tmp_path, 1.0, run_args(out, 4))

@@ -111,6 +111,7 @@ def uninterrupted(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow  # real processes, several seconds: make test runs it, make test-fast does not
 @pytest.mark.parametrize("algorithm, point", [
     ("mpc", "collect"), ("mpc", "train"), ("mpc", "inside_checkpoint_write"), ("mpc", "before_publish"),
     ("mpc", "after_publish"), ("mbpo", "train"), ("mbpo", "inside_checkpoint_write"),

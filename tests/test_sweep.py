@@ -64,6 +64,7 @@ def local_ray():
     ray.shutdown()
 
 
+@pytest.mark.slow  # real processes, several seconds: make test runs it, make test-fast does not
 def test_a_sweep_on_ray_equals_the_local_one_resumes_skips_and_reports_failures(local_ray, tmp_path,
                                                                                    monkeypatch, capsys):
     local = run_sweep(expand("obstacles_1_iter", [1, 2], GRID, TINY, tmp_path / "local"), engine="local")
