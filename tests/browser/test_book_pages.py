@@ -278,6 +278,56 @@ return [
  });
 }"""
 
+# Bold that the source did not ask for: a glued value (myst-nb's span.pasted-text) drawn bold
+# outside <strong>/<b>, and paragraphs more than 40% bold (walls of bold tire the reader).
+BOLD_JS = r"""() => {
+  const article = document.querySelector("article.bd-article") || document.body;
+  const bold = el => parseInt(getComputedStyle(el).fontWeight, 10) >= 600;
+  const glued = [...article.querySelectorAll("span.pasted-text")]
+    .filter(el => bold(el) && !el.closest("strong, b, th, h1, h2, h3, h4, h5, h6, dt, .admonition-title"))
+    .map(el => el.textContent.trim().slice(0, 40));
+  const heavy = [];
+  for (const para of article.querySelectorAll("p, li > p")) {
+    if (para.closest(".admonition-title, figcaption, .caption, th, dt, .output")) { continue; }
+    const total = para.innerText.replace(/\s+/g, "").length;
+    if (total < 80) { continue; }  // a short line may well be all bold (a lead-in, a label)
+    let inBold = 0;
+    const walker = document.createTreeWalker(para, NodeFilter.SHOW_TEXT);
+    for (let node = walker.nextNode(); node; node = walker.nextNode()) {
+      if (node.parentElement && bold(node.parentElement)) { inBold += node.textContent.replace(/\s+/g, "").length; }
+    }
+    if (inBold > 0.4 * total) { heavy.push(`${Math.round(100 * inBold / total)}% bold: ${para.innerText.trim().slice(0, 60)}`); }
+  }
+  return {glued, heavy};
+}"""
+
+# Math cut off: a formula wider than its box whose overflow does not scroll (the reader cannot
+# see its end at all). On a desktop window no formula may be wider than its box even if it
+# scrolls; on a phone a long one may scroll.
+CLIPPED_MATH_JS = r"""() => {
+  // The typeset formula's own width (mjx-math), not the element's scrollWidth: MathJax's hidden
+  // MathML copy for screen readers (mjx-assistive-mml) is wider than what is drawn.
+  const out = [];
+  for (const container of document.querySelectorAll("mjx-container")) {
+    const drawn = container.querySelector("mjx-math");
+    if (!drawn) { continue; }
+    const width = drawn.getBoundingClientRect().width;
+    let box = container;  // the first box, from the formula up to its .math element, that clips
+    while (box && getComputedStyle(box).overflowX === "visible" && !box.classList.contains("math")) {
+      box = box.parentElement;
+    }
+    if (!box || box.clientWidth === 0 || width <= box.clientWidth + 1) { continue; }
+    const ox = getComputedStyle(box).overflowX;
+    const items = window.MathJax && window.MathJax.startup ? window.MathJax.startup.document.getMathItemsWithin(container) : [];
+    const tex = items.length ? items[0].math : container.textContent;
+    const section = container.closest("section[id]");
+    out.push({scrolls: ox === "auto" || ox === "scroll",
+              text: `${Math.round(width - box.clientWidth)} px wider than its box`
+                    + (section ? ` in #${section.id}` : "") + `: ${String(tex).replace(/\s+/g, " ").trim().slice(0, 60)}`});
+  }
+  return out;
+}"""
+
 # Tables that mbrl-book.js should have fitted to the column (cards on a phone, smaller type
 # elsewhere) but left as they were: the script did not run, or missed them. A failure, unlike the
 # warnings above: it tests the book's own code, not a page's text.
@@ -552,6 +602,8 @@ def test_page(docname: str, context, base_url: str, html_dir: Path, screenshot_d
         sidebar = page.evaluate(SIDEBAR_JS)
         layout = page.evaluate(LAYOUT_JS)
         too_wide = page.evaluate(TOO_WIDE_JS)
+        bold = page.evaluate(BOLD_JS)
+        clipped_math = page.evaluate(CLIPPED_MATH_JS)
         unfitted = page.evaluate(UNFITTED_TABLES_JS)
         reader_text = page.evaluate(READER_TEXT_JS)
         uncaptioned = page.evaluate(UNCAPTIONED_IMAGES_JS)
@@ -630,6 +682,12 @@ def test_page(docname: str, context, base_url: str, html_dir: Path, screenshot_d
     problems += toc_state
 
     problems += [f"table wider than the column, not fitted by mbrl-book.js: {t}" for t in unfitted]
+    problems += [f"glued value drawn bold (its source does not mark it): {t!r}" for t in bold["glued"]]
+    problems += [f"paragraph mostly bold: {t}" for t in bold["heavy"]]
+    problems += [f"math cut off: {m['text']}" for m in clipped_math if not m["scrolls"]]
+    if window == "desktop":
+        problems += [f"math wider than its box at the desktop width: {m['text']}" for m in clipped_math
+                     if m["scrolls"]]
 
     for item in too_wide:
         warnings.warn(f"{docname}: {item}", TooWideWarning, stacklevel=1)
