@@ -109,6 +109,17 @@ def test_mpc_run_folder_contents(tmp_path):
     assert stored["hidden_size"] == 16 and stored["num_iters"] == 2
 
 
+def test_a_run_without_plots_is_the_same_run_with_no_pngs(tmp_path):
+    # plots=False (the notebooks' book-scale runs) skips redrawing plots/*.png and nothing else
+    with_plots = run_experiment(tiny(extra=["num_iters=2"]), tmp_path / "with")
+    without = run_experiment(tiny(extra=["num_iters=2"]), tmp_path / "without", plots=False)
+    assert not (tmp_path / "without" / "plots").exists() or not any((tmp_path / "without" / "plots").iterdir())
+    assert (tmp_path / "with" / "plots" / "eval_return.png").exists()
+    keep = [k for k in with_plots[0] if "seconds" not in k]
+    assert [{k: r[k] for k in keep} for r in without] == [{k: r[k] for k in keep} for r in with_plots]
+    assert (tmp_path / "without" / "checkpoints" / "000001" / "state.pt").exists()
+
+
 def test_run_refuses_to_overwrite(tmp_path):
     run_experiment(tiny(), tmp_path / "run")
     with pytest.raises(FileExistsError, match="--resume"):

@@ -144,3 +144,19 @@ def test_make_test_runs_every_notebook_once_and_chapter_01_strictly():
     assert in_strict == ["01_simulation_lemma"]
     assert sorted(in_lax + in_strict) == [nb.stem for nb in NOTEBOOKS]   # each once
     assert "-n 2" in lax[0] and "--dist loadfile" in lax[0]
+
+
+@pytest.mark.parametrize("nb", NOTEBOOKS, ids=lambda p: p.stem)
+def test_each_chapter_states_its_run_time_computed_not_typed(nb):
+    # The line under the title glues the time the chapter's last cell measured since its set-up
+    # cell started the clock; no number is typed.
+    all_cells = cells(nb)
+    head = source(all_cells[0])
+    assert head.startswith("# ") and "{glue:text}`chapter_run_time` on 2 CPU cores" in head.split("\n\n")[1], (
+        f"{nb.name}: the line under the title should state the run time (glue chapter_run_time)")
+    code = [c for c in all_cells if c["cell_type"] == "code"]
+    assert "CHAPTER_START = time.perf_counter()" in source(code[0]), f"{nb.name}: the set-up cell starts the clock"
+    last = code[-1]
+    assert last is all_cells[-1] and 'glue("chapter_run_time"' in source(last) and "CHAPTER_START" in source(last)
+    assert {"remove-cell", "nbval-ignore-output"} <= set(last["metadata"].get("tags", []))
+    assert not any(re.search(r"chapter (executed in|run time)", source(c)) for c in code[:-1])

@@ -1,7 +1,9 @@
 """``pip install .`` alone (no requirements.txt) gives a working ``mbrl`` command.
 
 Slow (a fresh virtual environment, torch included, from pip's cache or the package index):
-marked ``slow``; ``make test`` runs it, ``pytest -m 'not slow'`` skips it.
+marked ``slow``; ``make test`` runs it, ``pytest -m 'not slow'`` skips it. ``--no-compile``:
+byte-compiling the 5 GB of torch and its CUDA libraries took a fifth of the test's time, and the
+command's first run compiles what it imports anyway.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ def test_pip_install_dot_in_a_clean_venv_runs_a_tiny_experiment(tmp_path):
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(ROOT / name, src / name)
     shutil.copytree(ROOT / "mbrl_lib", src / "mbrl_lib", ignore=shutil.ignore_patterns("__pycache__"))
-    install = subprocess.run([str(python), "-m", "pip", "install", "--quiet", str(src)],
+    install = subprocess.run([str(python), "-m", "pip", "install", "--quiet", "--no-compile", str(src)],
                              capture_output=True, text=True, timeout=1500)
     assert install.returncode == 0, install.stderr[-3000:]
     out = tmp_path / "run"

@@ -64,6 +64,7 @@ def default_out_dir(cfg: ExperimentConfig) -> Path:
 def run_experiment(
     cfg: ExperimentConfig, out: str | Path | None = None, resume: bool = False,
     command: str | None = None, hours: float | None = None, discard_checkpoint_when_done: bool = False,
+    plots: bool = True,
 ) -> list[dict]:
     """Run ``cfg`` into the folder ``out`` (default ``runs/<name>/seed<seed>``); returns metrics rows.
 
@@ -74,12 +75,14 @@ def run_experiment(
     boundary that fits this budget (fewer rows than ``num_iters`` are returned then).
     ``discard_checkpoint_when_done``: remove the checkpoints once the last iteration is done
     (``mbrl reproduce`` does, so that finished runs in results/ carry logs only).
+    ``plots=False``: leave out the PNGs of ``plots/``, redrawn after every iteration otherwise
+    (about a second each time: most of a small run's time in a notebook that draws its own).
     """
     if hours is not None and not (hours > 0 and hours < float("inf")):
         raise ConfigError(f"hours must be a positive number, got {hours!r}")
     cfg.validate()
     out = Path(out) if out is not None else default_out_dir(cfg)
-    folder = RunFolder(out)
+    folder = RunFolder(out, plots=plots)
     if resume and not folder.config_path.exists():
         raise FileNotFoundError(f"--resume {out}: no config.yaml there; is it a run folder?")
     if not resume:                    # every check that can fail runs before the folder is made

@@ -150,7 +150,8 @@ def run_iterations(cfg: ExperimentConfig, folder: RunFolder, algorithm: Algorith
              "rows": rows, "losses": algorithm.losses, **algorithm.state()},
             algorithm.buffers(), rows, algorithm.losses,
         )
-        save_run_plots(folder.root)
+        if folder.plots:
+            save_run_plots(folder.root)
         outer.set_postfix(eval_return=f"{row['eval_return']:.1f}")
         if not cfg.progress:
             print(f"[{cfg.name}] iter {it}: {algorithm.summary(row)}")
