@@ -411,7 +411,8 @@ def describe(results: str | Path = "results") -> dict[str, str]:
                 best_it = int(np.nanargmax(ret))
                 text += (f"; from {ret[0]:.1f} at iteration 0 ({_first_iteration(runs[0])}) it "
                          f"{'rose' if change > 0 else 'fell'} by {abs(change):.1f}{_change_in_errors(runs)}, "
-                         f"with the best iteration {best_it} at {ret[best_it]:.1f}")
+                         f"and {'the mean over seeds' if len(runs) > 1 else 'the curve'} peaked at "
+                         f"iteration {best_it}, at {ret[best_it]:.1f}")
             text += "."
         e = s.expectation
         if e is None:
@@ -630,7 +631,7 @@ def write_report(results: str | Path = "results", details: bool = False) -> str:
     if not summaries and _experiment_one_row(results) is None:
         return f"No runs under {results}/ yet (expected {results}/<experiment>/seed<N>/metrics.csv)."
     lines = [
-        "| experiment | the assignment expects | final return (mean ± sd over seeds) | best iteration (mean over seeds) "
+        "| experiment | the assignment expects | final return (mean ± sd over seeds) | best evaluation (mean ± sd over seeds) "
         "| seeds | env steps | wall time | verdict |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
