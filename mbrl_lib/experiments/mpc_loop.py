@@ -234,8 +234,15 @@ class MPCWithAggregation(Algorithm):
                 "in a fresh run folder")
 
     def summary(self, row: dict[str, Any]) -> str:
-        return (f"eval_return {row['eval_return']:.2f} +- {row['eval_return_std']:.2f}, dynamics_loss "
-                f"{row['dynamics_loss']:.4f}, env_steps {row['env_steps']}, {row['iter_seconds']:.0f} s")
+        if not np.isnan(row["eval_return"]):
+            returns = f"eval_return {row['eval_return']:.2f} +- {row['eval_return_std']:.2f}"
+        elif row.get("train_episodes"):   # no evaluation episodes: the paths it collected are the report
+            returns = (f"return of the {int(row['train_episodes'])} collected paths {row['train_return']:.2f} "
+                       f"+- {row.get('train_return_std', float('nan')):.2f}")
+        else:
+            returns = "no evaluation episodes (a model-only run)"
+        return (f"{returns}, dynamics_loss {row['dynamics_loss']:.4f}, env_steps {row['env_steps']}, "
+                f"{row['iter_seconds']:.0f} s")
 
 
 def run_mpc(cfg: ExperimentConfig, folder: RunFolder, device: torch.device,
