@@ -109,10 +109,13 @@ def test_mpc_run_folder_contents(tmp_path):
     assert stored["hidden_size"] == 16 and stored["num_iters"] == 2
 
 
-def test_a_run_without_plots_is_the_same_run_with_no_pngs(tmp_path):
-    # plots=False (the notebooks' book-scale runs) skips redrawing plots/*.png and nothing else
+def test_a_run_without_plots_or_log_is_the_same_run_with_no_pngs_and_no_lines(tmp_path, capsys):
+    # plots=False, log=False (the notebooks' book-scale runs) skip redrawing plots/*.png and the
+    # per-iteration line, and nothing else
     with_plots = run_experiment(tiny(extra=["num_iters=2"]), tmp_path / "with")
-    without = run_experiment(tiny(extra=["num_iters=2"]), tmp_path / "without", plots=False)
+    assert capsys.readouterr().out.count("] iter ") == 2
+    without = run_experiment(tiny(extra=["num_iters=2"]), tmp_path / "without", plots=False, log=False)
+    assert "] iter " not in capsys.readouterr().out
     assert not (tmp_path / "without" / "plots").exists() or not any((tmp_path / "without" / "plots").iterdir())
     assert (tmp_path / "with" / "plots" / "eval_return.png").exists()
     keep = [k for k in with_plots[0] if "seconds" not in k]

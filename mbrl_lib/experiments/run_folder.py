@@ -166,9 +166,10 @@ class Checkpoint:
 class RunFolder:
     """Paths and writers of one run."""
 
-    def __init__(self, root: str | Path, plots: bool = True) -> None:
+    def __init__(self, root: str | Path, plots: bool = True, log: bool = True) -> None:
         self.root = Path(root)
         self.plots = bool(plots)   # redraw plots/*.png after every iteration
+        self.log = bool(log)       # print one line per iteration (when there is no progress bar)
         self.checkpoints_dir = self.root / "checkpoints"
         self.legacy_checkpoint_dir = self.root / "checkpoint"   # written before versioned checkpoints
         self.plots_dir = self.root / "plots"

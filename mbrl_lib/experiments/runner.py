@@ -64,7 +64,7 @@ def default_out_dir(cfg: ExperimentConfig) -> Path:
 def run_experiment(
     cfg: ExperimentConfig, out: str | Path | None = None, resume: bool = False,
     command: str | None = None, hours: float | None = None, discard_checkpoint_when_done: bool = False,
-    plots: bool = True,
+    plots: bool = True, log: bool = True,
 ) -> list[dict]:
     """Run ``cfg`` into the folder ``out`` (default ``runs/<name>/seed<seed>``); returns metrics rows.
 
@@ -77,12 +77,14 @@ def run_experiment(
     (``mbrl reproduce`` does, so that finished runs in results/ carry logs only).
     ``plots=False``: leave out the PNGs of ``plots/``, redrawn after every iteration otherwise
     (about a second each time: most of a small run's time in a notebook that draws its own).
+    ``log=False``: print nothing per iteration (with ``progress: false`` a run prints one line
+    per iteration; warnings and errors are raised or printed as always).
     """
     if hours is not None and not (hours > 0 and hours < float("inf")):
         raise ConfigError(f"hours must be a positive number, got {hours!r}")
     cfg.validate()
     out = Path(out) if out is not None else default_out_dir(cfg)
-    folder = RunFolder(out, plots=plots)
+    folder = RunFolder(out, plots=plots, log=log)
     if resume and not folder.config_path.exists():
         raise FileNotFoundError(f"--resume {out}: no config.yaml there; is it a run folder?")
     if not resume:                    # every check that can fail runs before the folder is made

@@ -153,7 +153,7 @@ def run_iterations(cfg: ExperimentConfig, folder: RunFolder, algorithm: Algorith
         if folder.plots:
             save_run_plots(folder.root)
         outer.set_postfix(eval_return=f"{row['eval_return']:.1f}")
-        if not cfg.progress:
+        if not cfg.progress and folder.log:
             print(f"[{cfg.name}] iter {it}: {algorithm.summary(row)}")
     return rows
 
