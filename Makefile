@@ -12,7 +12,7 @@ export PYDEVD_DISABLE_FILE_VALIDATION := 1
 # idle OpenMP threads sleep instead of spinning: spinning threads slow everything else on 2 cores
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: help venv book test test-fast test-checks test-book-and-browser test-unit test-notebooks test-book test-browser install-chromium vendor-js lab notebooks bench media report clean
+.PHONY: help venv book test test-fast test-checks test-unit test-notebooks test-book test-browser install-chromium vendor-js lab notebooks bench media report clean
 
 help:
 	@echo "make book       build the HTML book into _build/html (creates .venv first if needed)"
@@ -52,15 +52,13 @@ LONGEST_FIRST := $(patsubst %,notebooks/%.ipynb,06_mbpo 04_ablations 08_beyond 0
 LAX_NOTEBOOKS := $(LONGEST_FIRST) $(filter-out $(LONGEST_FIRST) $(STRICT_NOTEBOOK),$(sort $(wildcard notebooks/*.ipynb)))
 SLOW_TESTS := tests/test_packaging.py tests/test_one_writer.py tests/test_robustness.py tests/test_sweep.py
 
-# The checks keep both cores busy; the book build and the browser test mostly wait (on Sphinx's
-# writes, on Chromium's pages), so they run beside the checks rather than after them. Each
-# side's output is printed when that side is done (--output-sync).
+# The book build (-W) needs no notebook to run, so it is made beside the checks (each side's
+# output is printed when that side is done: --output-sync). The browser test comes after them:
+# it times a few interactions (the sidebar folds within 400 ms, say), which a machine busy with
+# the checks would make flaky.
 test: $(STAMP)
-	@echo "make test: the checks (ruff, unit tests, notebooks, doctests) and the book (build with -W, then the browser test) run side by side; each prints when done"
-	$(MAKE) --no-print-directory -j2 --output-sync=target test-checks test-book-and-browser
-
-test-book-and-browser: $(STAMP)
-	$(MAKE) --no-print-directory test-book
+	@echo "make test: the checks (ruff, unit tests, notebooks, doctests) beside the book build with -W, each printed when done; then the browser test"
+	$(MAKE) --no-print-directory -j2 --output-sync=target test-checks test-book
 	$(MAKE) --no-print-directory test-browser
 
 # The unit tests and the notebooks in one two-worker session, so that neither core waits for the
