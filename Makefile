@@ -50,6 +50,7 @@ PYTEST := MBRL_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(VENV)/bin/pyt
 STRICT_NOTEBOOK := notebooks/01_simulation_lemma.ipynb
 LONGEST_FIRST := $(patsubst %,notebooks/%.ipynb,06_mbpo 04_ablations 08_beyond 03_mpc 05_cem 02_dynamics_models 07_results 00_getting_started)
 LAX_NOTEBOOKS := $(LONGEST_FIRST) $(filter-out $(LONGEST_FIRST) $(STRICT_NOTEBOOK),$(sort $(wildcard notebooks/*.ipynb)))
+RUFF := $(VENV)/bin/ruff check mbrl_lib tests benchmarks book/media notebooks
 SLOW_TESTS := tests/test_packaging.py tests/test_one_writer.py tests/test_robustness.py tests/test_sweep.py
 
 # The book build (-W) needs no notebook to run, so it is made beside the checks (each side's
@@ -64,7 +65,7 @@ test: $(STAMP)
 # The unit tests and the notebooks in one two-worker session, so that neither core waits for the
 # other stage; then the strict run of chapter 01 beside the docstrings' examples.
 test-checks: $(STAMP)
-	$(VENV)/bin/ruff check mbrl_lib tests benchmarks book/media notebooks
+	$(RUFF)
 	$(PYTEST) $(XDIST) --nbval-lax --nbval-cell-timeout=600 \
 	  $(firstword $(LAX_NOTEBOOKS)) $(SLOW_TESTS) $(wordlist 2,99,$(LAX_NOTEBOOKS)) tests
 	@# the theory chapter is deterministic numpy: every one of its outputs must match; and the
@@ -73,11 +74,11 @@ test-checks: $(STAMP)
 
 # The inner loop: ruff and the unit tests that are not marked slow (no notebooks, no book).
 test-fast: $(STAMP)
-	$(VENV)/bin/ruff check mbrl_lib tests benchmarks book/media notebooks
+	$(RUFF)
 	$(PYTEST) $(XDIST) -m "not slow" tests
 
 test-unit: $(STAMP)
-	$(VENV)/bin/ruff check mbrl_lib tests benchmarks book/media notebooks
+	$(RUFF)
 	$(PYTEST) $(XDIST) tests
 	@# the docstrings' examples run as written
 	$(PYTEST) --doctest-modules mbrl_lib

@@ -5,6 +5,8 @@ from __future__ import annotations
 import ast
 import json
 import re
+import shutil
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -127,9 +129,6 @@ def test_glued_text_renders_as_written(nb):
 def test_make_test_runs_every_notebook_once_and_chapter_01_strictly():
     # make test names the notebooks itself (longest first, for the two workers): a notebook
     # added later must still run, and chapter 01 runs strictly, once.
-    import shutil
-    import subprocess
-
     if shutil.which("make") is None:
         pytest.skip("make is not installed")
     dry = subprocess.run(["make", "-s", "-n", "test-checks"], cwd=ROOT, capture_output=True, text=True,
