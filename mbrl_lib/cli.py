@@ -125,7 +125,7 @@ def _hours(text: str) -> float:
 
 def _run(args) -> int:
     from mbrl_lib.experiments.config import ConfigError, load_config
-    from mbrl_lib.experiments.runner import run_experiment
+    from mbrl_lib.experiments.runner import fingerprint_wanted, run_experiment
 
     overrides = list(args.overrides)
     if args.no_progress:
@@ -141,7 +141,8 @@ def _run(args) -> int:
         # without CONFIG the folder's own resolved config is used
         cfg = load_config(args.config or stored, overrides, seed=args.seed)
         rows = run_experiment(cfg, args.resume, resume=True, command=args.command_line, hours=args.hours,
-                              discard_checkpoint_when_done=args.discard_checkpoint_when_done)
+                              discard_checkpoint_when_done=args.discard_checkpoint_when_done,
+                              fingerprint=fingerprint_wanted())
         out = args.resume
     else:
         if args.config is None:
@@ -154,7 +155,8 @@ def _run(args) -> int:
 
         out = args.run_folder = args.out or default_out_dir(cfg)
         rows = run_experiment(cfg, out, command=args.command_line, hours=args.hours,
-                              discard_checkpoint_when_done=args.discard_checkpoint_when_done)
+                              discard_checkpoint_when_done=args.discard_checkpoint_when_done,
+                              fingerprint=fingerprint_wanted())
     last = rows[-1] if rows else {}
     print(f"run folder: {out}")
     if last:

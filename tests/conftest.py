@@ -3,6 +3,9 @@
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# `mbrl run` measures a fingerprint of the code before a run (seconds); the tests that check it
+# turn it back on
+os.environ.setdefault("MBRL_FINGERPRINT", "0")
 
 import pytest  # noqa: E402
 import torch  # noqa: E402

@@ -19,6 +19,7 @@ import numpy as np
 import yaml
 
 from mbrl_lib.experiments import run_lock
+from mbrl_lib.experiments.fingerprint import BehaviourCheck, behaviour_since, load_measured
 from mbrl_lib.experiments.run_folder import read_metrics
 
 
@@ -509,6 +510,8 @@ class Provenance:
     """Files of :func:`code_paths` that differ between the commits of two consecutive segments:
     the run's later iterations were made with other code than its earlier ones (None: cannot be
     told here; empty for a run made at one commit)."""
+    behaviour: BehaviourCheck | None = None
+    """The run's fingerprint against its family's golden one here (None: not asked)."""
 
 
 def _machine(segment: dict) -> str:
@@ -517,10 +520,15 @@ def _machine(segment: dict) -> str:
     return f"{segment.get('cpu', '?')} [{flags}]"
 
 
-def provenance(run: str | Path) -> Provenance:
+def provenance(run: str | Path, measured_later: dict | None = None) -> Provenance:
+    """Where and with which code ``run`` was made, and whether the code at hand still behaves as
+    that code did (``measured_later``: ``results/fingerprints.json``, for runs that recorded no
+    fingerprint; read from beside the run's experiment folder when not given)."""
     from mbrl_lib.experiments.run_folder import changed_since
 
     run = Path(run)
+    if measured_later is None:
+        measured_later = load_measured(run.parent.parent)
     info = json.loads((run / "run_info.json").read_text()) if (run / "run_info.json").exists() else {}
     cfg = yaml.safe_load((run / "config.yaml").read_text())
     segments = info.get("segments") or [info]       # runs from before segments: one
@@ -538,7 +546,8 @@ def provenance(run: str | Path) -> Provenance:
         between.update(step)
     return Provenance(run, commits, any(bool(s.get("git_dirty")) for s in segments), machines,
                       None if changed is None else tuple(changed),
-                      None if between is None else tuple(sorted(between)))
+                      None if between is None else tuple(sorted(between)),
+                      behaviour_since(info, cfg, measured_later))
 
 
 def _changed_files_text(files: tuple[str, ...] | None) -> str:
@@ -552,13 +561,23 @@ def _changed_files_text(files: tuple[str, ...] | None) -> str:
 
 
 def provenance_table(results: str | Path = "results") -> str:
-    """A markdown table: per finished run, its commits, machines and what changed since (and,
-    for a run continued at another commit, what changed between its segments)."""
-    lines = ["| run | commit(s) | machine(s) | code changed since |", "| --- | --- | --- | --- |"]
+    """A markdown table: per finished run, its commits, machines, and whether the code at hand
+    behaves as the code that made it (its fingerprint against its family's golden one). Where that
+    cannot be told (no fingerprint, or none of its machine here), the files of :func:`code_paths`
+    that changed since stand in (and, for a run continued at another commit, those that changed
+    between its segments)."""
+    lines = ["| run | commit(s) | machine(s) | behaviour of the code now |", "| --- | --- | --- | --- |"]
+    measured = load_measured(results)
     for run in run_dirs(results):
-        p = provenance(run)
+        p = provenance(run, measured or {})
         commits = ", ".join(c[:8] for c in p.commits) + (" (uncommitted changes)" if p.dirty else "")
-        changed = _changed_files_text(p.changed_since)
+        if p.behaviour is not None and p.behaviour.state != "unknown":
+            across = " (continued on another machine)" if len(p.machines) > 1 else ""
+            lines.append(f"| {run.parent.name}/{run.name} | {commits} | {'; '.join(p.machines)}{across} | "
+                         f"{p.behaviour.text} |")
+            continue
+        why = p.behaviour.text if p.behaviour is not None else "no fingerprint"
+        changed = f"unknown ({why}); files changed since: {_changed_files_text(p.changed_since)}"
         if p.changed_between_segments is None:
             changed += "; between its segments: unknown here"
         elif p.changed_between_segments:

@@ -378,8 +378,10 @@ class RunFolder:
         return json.loads(self.info_path.read_text()) if self.info_path.exists() else {}
 
     def start_segment(self, command: str, code: dict[str, Any], device: str, config_sha256: str,
-                      start_iteration: int, budget_hours: float | None, task_revision: int = 1) -> None:
-        """Record, before any work, that an invocation of the run starts (or resumes) here."""
+                      start_iteration: int, budget_hours: float | None, task_revision: int = 1,
+                      behaviour: dict[str, Any] | None = None) -> None:
+        """Record, before any work, that an invocation of the run starts (or resumes) here
+        (``behaviour``: the fingerprint of the code that runs, :mod:`mbrl_lib.experiments.fingerprint`)."""
         import mujoco
         import numpy
 
@@ -394,6 +396,8 @@ class RunFolder:
             "iterations_done": start_iteration, "budget_hours": budget_hours, "stopped": "running",
             "task_revision": task_revision,
         }
+        if behaviour is not None:
+            segment["behaviour"] = behaviour
         self._paused_at_start = stopped_seconds()    # a queue runs many runs in one process
         segments = [*info.get("segments", []), segment]
         commands = [*info.get("commands", []), command]

@@ -16,6 +16,7 @@ not plan (SAC, MBPO) always runs its iteration 0.
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -57,6 +58,21 @@ def check_planning_dtype(cfg: ExperimentConfig, device: torch.device) -> None:
                           "use --set planning_dtype=float32 or bfloat16")
 
 
+def fingerprint_wanted() -> bool:
+    """Whether ``mbrl run`` / ``mbrl reproduce`` record fingerprints (``MBRL_FINGERPRINT=0``: no)."""
+    return os.environ.get("MBRL_FINGERPRINT", "1") != "0"
+
+
+def measured_behaviour(cfg: ExperimentConfig) -> dict:
+    """The fingerprint of ``cfg``'s config family, measured here, for run_info.json's segment."""
+    from mbrl_lib.experiments.fingerprint import family_of, measure
+
+    family = family_of(cfg.to_dict())
+    if family is None:
+        return {"family": None, "why": "no config family takes this run's code paths"}
+    return measure(family)
+
+
 def default_out_dir(cfg: ExperimentConfig) -> Path:
     return Path("runs") / cfg.name / f"seed{cfg.seed}"
 
@@ -64,7 +80,7 @@ def default_out_dir(cfg: ExperimentConfig) -> Path:
 def run_experiment(
     cfg: ExperimentConfig, out: str | Path | None = None, resume: bool = False,
     command: str | None = None, hours: float | None = None, discard_checkpoint_when_done: bool = False,
-    plots: bool = True, log: bool = True,
+    plots: bool = True, log: bool = True, fingerprint: bool = False,
 ) -> list[dict]:
     """Run ``cfg`` into the folder ``out`` (default ``runs/<name>/seed<seed>``); returns metrics rows.
 
@@ -79,6 +95,11 @@ def run_experiment(
     (about a second each time: most of a small run's time in a notebook that draws its own).
     ``log=False``: print nothing per iteration (with ``progress: false`` a run prints one line
     per iteration; warnings and errors are raised or printed as always).
+    ``fingerprint``: before any work, measure the behavioural fingerprint of the run's config
+    family (a tiny run, seconds: :mod:`mbrl_lib.experiments.fingerprint`) and record it in the
+    segment of run_info.json, so the report can tell later whether the code still behaves as it
+    did for this run (``mbrl run`` and ``mbrl reproduce`` do; ``MBRL_FINGERPRINT=0`` turns it off
+    there).
     """
     if hours is not None and not (hours > 0 and hours < float("inf")):
         raise ConfigError(f"hours must be a positive number, got {hours!r}")
@@ -94,7 +115,7 @@ def run_experiment(
     try:
         # one writer per folder: a second process fails here at once, naming this one
         with run_lock.hold(out):
-            return _run_locked(cfg, folder, resume, command, hours, discard_checkpoint_when_done)
+            return _run_locked(cfg, folder, resume, command, hours, discard_checkpoint_when_done, fingerprint)
     except KeyboardInterrupt as err:     # SIGINT, or SIGTERM under signals.graceful_stop
         err.run_folder = out
         raise
@@ -132,7 +153,7 @@ def _resumed_config(cfg: ExperimentConfig, folder: RunFolder) -> ExperimentConfi
 
 
 def _run_locked(cfg: ExperimentConfig, folder: RunFolder, resume: bool, command: str | None,
-                hours: float | None, discard_checkpoint_when_done: bool) -> list[dict]:
+                hours: float | None, discard_checkpoint_when_done: bool, fingerprint: bool = False) -> list[dict]:
     """:func:`run_experiment` once the folder's lock is held."""
     out = folder.root
     if resume:
@@ -161,10 +182,12 @@ def _run_locked(cfg: ExperimentConfig, folder: RunFolder, resume: bool, command:
     code = code_version()     # of the code that runs now (uncommitted library edits: git_dirty)
     from mbrl_lib.envs import task_revision
 
+    behaviour = measured_behaviour(cfg) if fingerprint else None
+
     folder.start_segment(
         command or " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]), code, str(device),
         config_digest(folder.config_path), 0 if checkpoint is None else checkpoint.iteration + 1, hours,
-        task_revision=task_revision(cfg.env_id))
+        task_revision=task_revision(cfg.env_id), behaviour=behaviour)
     if checkpoint is not None:
         folder.update_info(segment={"resumed_from_checkpoint": checkpoint.path.name})
     budget = Budget(hours)

@@ -123,7 +123,7 @@ def run_spec(spec: RunSpec, hours: float | None = None) -> Outcome:
 def _run_held(spec: RunSpec, cfg, state: str, hours: float | None) -> Outcome:
     """:func:`run_spec` with the run folder's lock held."""
     from mbrl_lib.experiments.config import load_config
-    from mbrl_lib.experiments.runner import run_experiment
+    from mbrl_lib.experiments.runner import fingerprint_wanted, run_experiment
 
     args = spec.resume_command() if state == "partial" else spec.command()
     args.append("--discard-checkpoint-when-done")
@@ -133,7 +133,7 @@ def _run_held(spec: RunSpec, cfg, state: str, hours: float | None) -> Outcome:
         cfg = load_config(spec.out / "config.yaml", list(spec.resumable) + ["progress=false"])
     started = clock.now()
     rows = run_experiment(cfg, spec.out, resume=state == "partial", command=shlex.join(args), hours=hours,
-                          discard_checkpoint_when_done=True)
+                          discard_checkpoint_when_done=True, fingerprint=fingerprint_wanted())
     final = float(rows[-1]["eval_return"]) if rows else float("nan")
     done = status(spec.out, cfg.num_iters) == "done"
     return Outcome(spec, "finished" if done else "stopped", final, clock.now() - started)
