@@ -99,8 +99,8 @@ def _engine_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _sweep(args) -> int:
-    from mbrl_lib.experiments.report import write_report
-    from mbrl_lib.experiments.sweep import expand, parse_grid, run_sweep, summary_table
+    from mbrl_lib.campaign.report import write_report
+    from mbrl_lib.campaign.sweep import expand, parse_grid, run_sweep, summary_table
 
     overrides = list(args.overrides)
     if args.engine == "ray" and not any(o.startswith("num_threads=") for o in overrides):
@@ -124,8 +124,9 @@ def _hours(text: str) -> float:
 
 
 def _run(args) -> int:
-    from mbrl_lib.experiments.config import ConfigError, load_config
-    from mbrl_lib.experiments.runner import fingerprint_wanted, run_experiment
+    from mbrl_lib.configs import ConfigError, load_config
+    from mbrl_lib.experiments.fingerprint import fingerprint_wanted, measure_config
+    from mbrl_lib.experiments.runner import run_experiment
 
     overrides = list(args.overrides)
     if args.no_progress:
@@ -142,7 +143,7 @@ def _run(args) -> int:
         cfg = load_config(args.config or stored, overrides, seed=args.seed)
         rows = run_experiment(cfg, args.resume, resume=True, command=args.command_line, hours=args.hours,
                               discard_checkpoint_when_done=args.discard_checkpoint_when_done,
-                              fingerprint=fingerprint_wanted())
+                              behaviour=measure_config(cfg) if fingerprint_wanted() else None)
         out = args.resume
     else:
         if args.config is None:
@@ -156,7 +157,7 @@ def _run(args) -> int:
         out = args.run_folder = args.out or default_out_dir(cfg)
         rows = run_experiment(cfg, out, command=args.command_line, hours=args.hours,
                               discard_checkpoint_when_done=args.discard_checkpoint_when_done,
-                              fingerprint=fingerprint_wanted())
+                              behaviour=measure_config(cfg) if fingerprint_wanted() else None)
     last = rows[-1] if rows else {}
     print(f"run folder: {out}")
     if last:
@@ -172,7 +173,7 @@ def _plot(args) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from mbrl_lib.experiments.config import ConfigError
+    from mbrl_lib.configs import ConfigError
     from mbrl_lib.experiments.plots import plot_model_loss, plot_runs
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -190,7 +191,7 @@ def _plot(args) -> int:
 
 
 def _report(args) -> int:
-    from mbrl_lib.experiments.report import write_report
+    from mbrl_lib.campaign.report import write_report
 
     if not Path(args.results).is_dir():
         raise FileNotFoundError(f"{args.results}: no such results folder")
@@ -207,8 +208,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = _parser().parse_args(argv)
     args.command_line = shlex.join(["mbrl", *argv])
+    from mbrl_lib.configs import ConfigError
     from mbrl_lib.errors import NumericalError
-    from mbrl_lib.experiments.config import ConfigError
     from mbrl_lib.experiments.run_folder import CheckpointError, StorageError
     from mbrl_lib.experiments.run_lock import RunLocked
     from mbrl_lib.experiments.signals import graceful_stop
@@ -246,7 +247,7 @@ def _command(args) -> int:
     if args.command == "report":
         return _report(args)
     if args.command == "reproduce":
-        from mbrl_lib.experiments.reproduce import reproduce
+        from mbrl_lib.campaign.reproduce import reproduce
 
         seeds = tuple(int(x) for x in args.seeds.split(","))
         return reproduce(args.results, args.only, seeds, args.dry_run, tuple(args.overrides), args.hours,
@@ -254,7 +255,7 @@ def _command(args) -> int:
     if args.command == "sweep":
         return _sweep(args)
     if args.command == "configs":
-        from mbrl_lib.experiments.config import shipped_configs
+        from mbrl_lib.configs import shipped_configs
 
         print("\n".join(shipped_configs()))
         return 0

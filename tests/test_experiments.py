@@ -9,8 +9,9 @@ import pytest
 import torch
 import yaml
 
+from mbrl_lib.algorithms import mpc as mpc_loop
 from mbrl_lib.cli import main as mbrl
-from mbrl_lib.experiments import ConfigError, load_config, mpc_loop, run_experiment, shipped_configs
+from mbrl_lib.experiments import ConfigError, load_config, run_experiment, shipped_configs
 from mbrl_lib.experiments.run_folder import METRIC_COLUMNS, read_metrics
 
 TINY_MPC = [
@@ -170,7 +171,7 @@ def test_same_seed_same_result(tmp_path):
 def test_cem_and_bf16_planning_run(tmp_path, monkeypatch, native):
     # bf16 planning runs where bf16 is native; elsewhere it is refused before any work, with
     # a message naming the CPU and both ways out, unless forced (then it warns and runs).
-    import mbrl_lib.experiments.mpc_loop as mpc_loop
+    import mbrl_lib.algorithms.mpc as mpc_loop
     import mbrl_lib.hardware as hardware
 
     monkeypatch.setattr(mpc_loop, "native_bf16_matmul", lambda device="cpu": native)
@@ -199,7 +200,7 @@ def test_cem_and_bf16_planning_run(tmp_path, monkeypatch, native):
 def test_int8_and_auto_planning_run_and_record_their_dtype(tmp_path, monkeypatch):
     # int8 runs on CPU and says so in run_info; auto times the candidates and records the
     # choice and the timings; with bf16 not native, auto never picks bf16
-    import mbrl_lib.experiments.mpc_loop as mpc_loop
+    import mbrl_lib.algorithms.mpc as mpc_loop
 
     monkeypatch.setattr(mpc_loop, "native_bf16_matmul", lambda device="cpu": False)
     rows = run_experiment(tiny(extra=["planning_dtype=int8"]), tmp_path / "int8")
@@ -212,7 +213,7 @@ def test_int8_and_auto_planning_run_and_record_their_dtype(tmp_path, monkeypatch
     assert set(timings) == {"float32", "int8"} and all(t > 0 for t in timings.values())
     assert planning["dtype"] == min(timings, key=timings.get)
     # each segment keeps its own choice, and the report lists every dtype a run planned in
-    from mbrl_lib.experiments.report import _planning_dtypes
+    from mbrl_lib.campaign.summaries import _planning_dtypes
 
     info = json.loads((tmp_path / "auto" / "run_info.json").read_text())
     assert [s["planning_dtype"] for s in info["segments"]] == [planning["dtype"]]
@@ -237,7 +238,7 @@ def test_choose_planning_dtype_restores_the_model_and_int8_refused_off_cpu(monke
     assert set(timings) == {"float32", "int8", *(["bfloat16"] if native else [])}
     assert dtype == mpc_loop._DTYPES[min(timings, key=timings.get)]
     assert model.inference_dtype == torch.float32
-    from mbrl_lib.experiments.runner import check_planning_dtype
+    from mbrl_lib.experiments.preflight import check_planning_dtype
 
     with pytest.raises(ConfigError, match="planning_dtype=int8 runs on CPU only"):
         check_planning_dtype(tiny(extra=["planning_dtype=int8"]), torch.device("cuda"))
@@ -247,8 +248,9 @@ def test_choose_planning_dtype_restores_the_model_and_int8_refused_off_cpu(monke
 def test_planning_cost_of_the_assignments_cheetah_decision():
     # The planning issue's count: 1000 candidates x 15 steps x 3 members of a 27-250-250-21
     # network is 6.7 GFLOP per random-shooting decision (10 episodes in one call: 10 decisions).
+    from mbrl_lib.algorithms.model_fit import build_model
+    from mbrl_lib.algorithms.mpc import planning_cost
     from mbrl_lib.envs import get_task
-    from mbrl_lib.experiments.mpc_loop import build_model, planning_cost
 
     cfg = load_config("halfcheetah_multi_iter")
     task = get_task(cfg.env_id)
@@ -304,10 +306,10 @@ def test_cli_run_plot_and_resume(tmp_path, capsys):
 
 def test_run_info_records_the_code_version_of_the_start(tmp_path, monkeypatch):
     # A run records the commit it STARTED from: commits made while it runs do not count.
-    from mbrl_lib.experiments import run_folder, runner
+    from mbrl_lib.experiments import git_provenance, runner
 
     monkeypatch.setattr(runner, "code_version", lambda: {"git_commit": "at-start", "git_dirty": True})
-    monkeypatch.setattr(run_folder, "_git_commit", lambda: "at-end")
+    monkeypatch.setattr(git_provenance, "_git_commit", lambda: "at-end")
     out = tmp_path / "run"
     assert mbrl(["run", "obstacles_1_iter", "--out", str(out)] + sum((["--set", o] for o in TINY_MPC), [])) == 0
     info = json.loads((out / "run_info.json").read_text())
@@ -318,7 +320,7 @@ def test_the_pets_diagnosis_changes_the_planner_only(tmp_path):
     """Each one-iteration run of PETS_DIAGNOSIS plans from the same random data and the same
     first model as the run it is compared with (same seed): its iteration-0 collection return and
     model loss equal those of its parent config, and only what the planner does differs."""
-    from mbrl_lib.experiments.reproduce import PETS_DIAGNOSIS
+    from mbrl_lib.campaign.reproduce import PETS_DIAGNOSIS
 
     assert len(PETS_DIAGNOSIS) == 3
     # the search sizes of the experiments, not TINY_MPC's, decide how many sequences are planned

@@ -7,10 +7,10 @@ import json
 import pytest
 import yaml
 
+from mbrl_lib.campaign.provenance import provenance_table
 from mbrl_lib.experiments import fingerprint as fp
 from mbrl_lib.experiments import load_config, run_experiment
-from mbrl_lib.experiments.report import provenance_table
-from mbrl_lib.experiments.run_folder import code_version
+from mbrl_lib.experiments.git_provenance import code_version
 
 FAMILY = "random_shooting_reacher"
 ROWS = [{"iteration": 0.0, "env_steps": 200.0, "eval_return": -12.5, "dynamics_loss": 0.25}]
@@ -70,12 +70,13 @@ def test_a_fingerprint_measured_later_for_the_runs_commit_stands_in_for_a_record
     assert "unknown (no fingerprint)" in _row(table, "dirty")
 
 
-def test_a_run_asked_to_records_its_familys_fingerprint_measured_here(tmp_path):
+def test_a_run_records_the_fingerprint_it_is_given_and_measuring_it_changes_no_number(tmp_path):
     cfg = load_config("obstacles_multi_iter", fp.FAMILIES["random_shooting_obstacles"][1]
                       + ["num_iters=1", "progress=false", "num_threads=1"], seed=3)
-    run_experiment(cfg, tmp_path / "run", plots=False, log=False, fingerprint=True)
+    run_experiment(cfg, tmp_path / "run", plots=False, log=False, behaviour=fp.measure_config(cfg))
     segment = json.loads((tmp_path / "run" / "run_info.json").read_text())["segments"][-1]
     assert segment["behaviour"] == fp.measure("random_shooting_obstacles")
+    assert segment["behaviour"]["family"] == "random_shooting_obstacles" and len(segment["behaviour"]["sha256"]) == 64
     run_experiment(cfg, tmp_path / "plain", plots=False, log=False)
     assert "behaviour" not in json.loads((tmp_path / "plain" / "run_info.json").read_text())["segments"][-1]
     # a fingerprint run before the run changes none of its numbers
@@ -83,7 +84,7 @@ def test_a_run_asked_to_records_its_familys_fingerprint_measured_here(tmp_path):
 
 
 def test_the_command_line_records_fingerprints_unless_told_not_to(monkeypatch):
-    from mbrl_lib.experiments.runner import fingerprint_wanted
+    from mbrl_lib.experiments.fingerprint import fingerprint_wanted
 
     monkeypatch.setenv("MBRL_FINGERPRINT", "1")
     assert fingerprint_wanted()

@@ -8,10 +8,10 @@ import pytest
 import torch
 
 import mbrl_lib  # noqa: F401 -- registers the tasks
+from mbrl_lib.campaign.summaries import run_returns
 from mbrl_lib.envs import get_task
 from mbrl_lib.envs.half_cheetah_2017 import DT, LEG_LIMITS
 from mbrl_lib.experiments import load_config, run_experiment
-from mbrl_lib.experiments.report import run_returns
 from mbrl_lib.experiments.run_folder import read_metrics
 from mbrl_lib.models import DynamicsModel
 

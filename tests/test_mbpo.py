@@ -296,7 +296,8 @@ def test_the_homework_config_gives_the_reference_order_of_operations(monkeypatch
     """Before every SAC update: one rollout of length k from one start state of the real
     buffer, with the ensemble's mean, into the model data; then the update on a batch drawn
     from real and model data together."""
-    from mbrl_lib.experiments import load_config, mbpo_loop
+    from mbrl_lib.algorithms import mbpo as mbpo_loop
+    from mbrl_lib.experiments import load_config
 
     k = 3
     cfg = load_config("halfcheetah_mbpo", [
@@ -327,7 +328,7 @@ def test_the_homework_config_gives_the_reference_order_of_operations(monkeypatch
 
     monkeypatch.setattr(mbpo_loop, "branch_rollouts", branch)
     monkeypatch.setattr(algo.agent, "update", update)
-    from mbrl_lib.experiments.common import Stopwatch
+    from mbrl_lib.clock import Stopwatch
 
     algo.iteration(0, Stopwatch())
     assert events == [e for u in range(7) for e in (("rollout", 1, "mean", k), ("update", k * (u + 1)))]

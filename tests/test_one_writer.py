@@ -19,8 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mbrl_lib import clock
 from mbrl_lib.cli import main as mbrl
-from mbrl_lib.experiments import clock, load_config, run_experiment, run_lock
+from mbrl_lib.experiments import load_config, run_experiment, run_lock
 from mbrl_lib.experiments.run_folder import read_metrics
 
 TINY = [
@@ -35,7 +36,7 @@ ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 # enough to be caught in the middle; the numbers it writes are the plain run's.
 SLOW_DRIVER = textwrap.dedent('''
     import sys, time
-    from mbrl_lib.experiments import mpc_loop
+    from mbrl_lib.algorithms import mpc as mpc_loop
     real = mpc_loop.evaluate
     def slow(*a, **k):
         time.sleep(float(sys.argv[1]))
@@ -158,8 +159,9 @@ def test_kill_9_of_the_holder_leaves_no_stale_lock(tmp_path, uninterrupted):
 
 QUEUE_DRIVER = textwrap.dedent('''
     import sys, time
-    from mbrl_lib.experiments import mpc_loop, reproduce
-    from mbrl_lib.experiments.reproduce import Experiment
+    from mbrl_lib.algorithms import mpc as mpc_loop
+    from mbrl_lib.campaign import reproduce
+    from mbrl_lib.campaign.reproduce import Experiment
     TINY = sys.argv[2].split()
     reproduce.EXPERIMENTS[:] = [Experiment(f"tiny_{n}", "obstacles_1_iter", tuple(TINY)) for n in "abc"]
     slow = float(sys.argv[1])
@@ -198,8 +200,8 @@ def test_two_reproduce_queues_in_one_results_folder_make_each_run_once(tmp_path)
 
 @pytest.mark.slow  # real processes, several seconds: make test runs it, make test-fast does not
 def test_report_and_plot_read_a_locked_run_and_mark_it_under_way(tmp_path, capsys):
+    from mbrl_lib.campaign.report import unfinished_table
     from mbrl_lib.experiments.plots import _label_of
-    from mbrl_lib.experiments.report import unfinished_table
 
     results = tmp_path / "results"
     run_experiment(load_config("obstacles_1_iter", TINY + ["num_iters=1"]), results / "done_one" / "seed1")

@@ -8,6 +8,7 @@ import pytest
 import torch
 import yaml
 
+from mbrl_lib.campaign.sweep import RunSpec, _first_iteration_too_long
 from mbrl_lib.experiments import budget as budget_module
 from mbrl_lib.experiments import load_config, run_experiment
 from mbrl_lib.experiments import pace as pace_module
@@ -21,7 +22,6 @@ from mbrl_lib.experiments.pace import (
     this_machine,
 )
 from mbrl_lib.experiments.run_folder import RunFolder, read_metrics
-from mbrl_lib.experiments.sweep import RunSpec, _first_iteration_too_long
 
 TINY = [
     "initial_batch_size=200", "batch_size=40", "num_agent_train_steps_per_iter=5", "hidden_size=16",
@@ -190,7 +190,7 @@ def test_reproduce_guard_rescales_another_seed_and_estimates_a_first_seed(tmp_pa
 
 def test_the_dry_run_says_what_an_unfinished_run_from_another_machine_should_take_here(tmp_path, monkeypatch,
                                                                                        capsys):
-    from mbrl_lib.experiments import reproduce
+    from mbrl_lib.campaign import reproduce
 
     cfg = load_config("obstacles_multi_iter").to_dict()
     n = int(cfg["num_iters"])

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 import yaml
 
+from mbrl_lib.campaign.report import write_report
+from mbrl_lib.campaign.reproduce import BEYOND_ASSIGNMENTS, EXPERIMENTS
+from mbrl_lib.campaign.summaries import describe, run_dirs, summarize, unfinished_runs
+from mbrl_lib.configs import make_config
 from mbrl_lib.data import storage
-from mbrl_lib.experiments.config import make_config
-from mbrl_lib.experiments.report import describe, run_dirs, summarize, unfinished_runs, write_report
-from mbrl_lib.experiments.reproduce import BEYOND_ASSIGNMENTS, EXPERIMENTS
 from mbrl_lib.experiments.run_folder import (
     COLLECTED_SUFFIX,
     METRIC_COLUMNS,
@@ -58,7 +59,7 @@ def test_run_folder_is_complete(run):
     assert info["command"].startswith("mbrl run "), info["command"]
     label = run.parent.name
     known = {e.label: e for e in EXPERIMENTS + BEYOND_ASSIGNMENTS}   # the assignments' and those past them
-    assert label in known, f"{label} is not an experiment of mbrl_lib.experiments.reproduce"
+    assert label in known, f"{label} is not an experiment of mbrl_lib.campaign.reproduce"
     for override in known[label].overrides:
         key, value = override.split("=")
         assert str(getattr(cfg, key)) == value, (label, key)
@@ -138,7 +139,7 @@ def test_every_experiment_gets_a_paragraph_from_its_data():
 
 
 def test_final_evaluations_and_standard_errors_read_the_run_files(tmp_path):
-    from mbrl_lib.experiments.report import eval_standard_errors, final_evaluations
+    from mbrl_lib.campaign.summaries import eval_standard_errors, final_evaluations
 
     run = tmp_path / "toy_experiment" / "seed2"
     run.mkdir(parents=True)
@@ -160,7 +161,8 @@ def test_final_evaluations_and_standard_errors_read_the_run_files(tmp_path):
 
 
 def test_verdict_of_an_expected_range_and_spread_over_seeds():
-    from mbrl_lib.experiments.report import EXPECTED, ExperimentSummary, _mean_spread
+    from mbrl_lib.campaign.expectations import EXPECTED
+    from mbrl_lib.campaign.summaries import ExperimentSummary, mean_spread
 
     def summary(finals):
         return ExperimentSummary("halfcheetah_multi_iter", list(range(1, len(finals) + 1)), finals, finals,
@@ -171,19 +173,19 @@ def test_verdict_of_an_expected_range_and_spread_over_seeds():
     assert summary([300.0]).verdict == "meets"
     assert summary([200.0, 240.0]).verdict == "misses"
     assert summary([403.2]).verdict == "above the range"
-    assert _mean_spread([1.0, 3.0]) == "2.0 ± 1.4"  # sample standard deviation over seeds
+    assert mean_spread([1.0, 3.0]) == "2.0 ± 1.4"  # sample standard deviation over seeds
     s = ExperimentSummary("obstacles_multi_iter", [1, 2], [-21.0, -22.0], [-20.0, -21.0], 16170, [1.0, 1.0], [],
                           EXPECTED["obstacles_multi_iter"], env_steps_per_seed=(16314, 16170))
     assert s.verdict == "meets" and s.env_steps_text == "16170-16314"
 
 
 def test_the_cem_expectation_covers_both_iteration_counts():
-    from mbrl_lib.experiments.report import EXPECTED, _expectation
+    from mbrl_lib.campaign.expectations import EXPECTED, expectation_for
 
     cfg = {"algorithm": "mpc"}
-    assert _expectation("halfcheetah_cem", cfg) is EXPECTED["halfcheetah_cem"]
-    assert _expectation("halfcheetah_cem-cem_num_iters-2", cfg) is EXPECTED["halfcheetah_cem"]
-    assert _expectation("halfcheetah_1_iter", cfg) is None
+    assert expectation_for("halfcheetah_cem", cfg) is EXPECTED["halfcheetah_cem"]
+    assert expectation_for("halfcheetah_cem-cem_num_iters-2", cfg) is EXPECTED["halfcheetah_cem"]
+    assert expectation_for("halfcheetah_1_iter", cfg) is None
 
 
 def test_wall_time_says_when_it_mixes_machines(tmp_path):
@@ -206,7 +208,7 @@ def test_wall_time_says_when_it_mixes_machines(tmp_path):
 
 
 def test_seed_runs_lists_every_seed_in_numeric_order(tmp_path):
-    from mbrl_lib.experiments.report import run_progress, seed_runs
+    from mbrl_lib.campaign.summaries import run_progress, seed_runs
 
     header = "iteration,env_steps,eval_return\n"
     for seed, rows in ((10, 2), (2, 1), (1, 2)):
@@ -224,7 +226,7 @@ def test_seed_runs_lists_every_seed_in_numeric_order(tmp_path):
 
 
 def test_cumulative_planning_gflop_counts_planned_collection_and_evaluation(tmp_path):
-    from mbrl_lib.experiments.report import cumulative_planning_gflop
+    from mbrl_lib.campaign.summaries import cumulative_planning_gflop
 
     run = tmp_path / "toy" / "seed1"
     run.mkdir(parents=True)
@@ -241,7 +243,7 @@ def test_cumulative_planning_gflop_counts_planned_collection_and_evaluation(tmp_
 
 @pytest.mark.parametrize("experiment", ["halfcheetah_cem", "halfcheetah_icem-mpc_num_action_sequences-333"])
 def test_committed_cheetah_runs_record_their_planning_compute(experiment):
-    from mbrl_lib.experiments.report import cumulative_planning_gflop, seed_runs
+    from mbrl_lib.campaign.summaries import cumulative_planning_gflop, seed_runs
 
     runs = seed_runs(RESULTS, experiment)
     if not runs:
@@ -252,11 +254,11 @@ def test_committed_cheetah_runs_record_their_planning_compute(experiment):
 
 
 def test_a_runs_code_paths_hold_its_own_config_chain_only():
-    from mbrl_lib.experiments.report import code_paths
+    from mbrl_lib.campaign.provenance import code_paths
 
     paths = code_paths({"env_id": "mbrl_lib/Reacher7DOF-v0", "name": "reacher_ablation", "algorithm": "mpc"})
     assert "mbrl_lib/envs/reacher7dof.py" in paths and "mbrl_lib/planning" in paths
-    assert {p for p in paths if p.startswith("mbrl_lib/configs")} == {
+    assert {p for p in paths if p.startswith("mbrl_lib/configs/") and p.endswith(".yaml")} == {
         "mbrl_lib/configs/reacher_ablation.yaml", "mbrl_lib/configs/reacher_multi_iter.yaml"}   # its base
     # a config that is not shipped (a YAML elsewhere, or a renamed one): every config counts
     assert "mbrl_lib/configs" in code_paths({"name": "my_own_experiment"})

@@ -38,7 +38,8 @@ DRIVER = textwrap.dedent('''
     import os, signal, sys
     point = sys.argv[1]
     import numpy as np, torch
-    from mbrl_lib.experiments import run_folder, mpc_loop, mbpo_loop, common
+    from mbrl_lib.algorithms import mbpo as mbpo_loop, mpc as mpc_loop
+    from mbrl_lib.experiments import run_folder
     from mbrl_lib.models import DynamicsModel
     from mbrl_lib.agents.sac import SACAgent
 

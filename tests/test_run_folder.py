@@ -5,8 +5,9 @@ import json
 import pytest
 import yaml
 
+from mbrl_lib.campaign import reproduce
 from mbrl_lib.experiments import budget as budget_module
-from mbrl_lib.experiments import load_config, reproduce, run_experiment
+from mbrl_lib.experiments import load_config, run_experiment
 from mbrl_lib.experiments.budget import estimate_collection_seconds, estimate_iteration_seconds
 from mbrl_lib.experiments.run_folder import CheckpointError, RunFolder, read_metrics
 from mbrl_lib.experiments.run_lock import LOCK_FILE
@@ -131,7 +132,7 @@ def test_estimate_after_a_random_data_iteration_counts_the_planned_collection():
 
 
 def test_run_info_is_written_at_the_start(tmp_path, monkeypatch):
-    from mbrl_lib.experiments import mpc_loop
+    from mbrl_lib.algorithms import mpc as mpc_loop
 
     def boom(*args, **kwargs):
         raise KeyboardInterrupt
@@ -251,8 +252,9 @@ def test_reproduce_with_a_budget_keeps_one_checkpoint_and_continues(tmp_path, mo
 
 
 def test_report_marks_runs_made_on_a_previous_task_and_lists_unfinished_ones(tmp_path, monkeypatch):
+    from mbrl_lib.campaign.report import write_report
+    from mbrl_lib.campaign.summaries import summarize
     from mbrl_lib.cli import main as mbrl
-    from mbrl_lib.experiments.report import summarize, write_report
 
     results = tmp_path / "results"
     run_experiment(tiny(2), results / "obstacles_1_iter" / "seed1")
@@ -277,7 +279,7 @@ def test_report_marks_runs_made_on_a_previous_task_and_lists_unfinished_ones(tmp
 def test_report_names_the_runs_made_before_min_and_max_were_recorded(tmp_path):
     import csv
 
-    from mbrl_lib.experiments.report import write_report
+    from mbrl_lib.campaign.report import write_report
 
     results = tmp_path / "results"
     new, old = results / "obstacles_1_iter" / "seed1", results / "obstacles_1_iter" / "seed2"
@@ -309,8 +311,8 @@ def test_a_resume_on_a_redefined_task_is_refused(tmp_path, monkeypatch):
 
 
 def test_iteration_statistics_are_those_of_the_evaluation_episodes(tmp_path, monkeypatch):
-    from mbrl_lib.experiments import mpc_loop
-    from mbrl_lib.experiments.report import iteration_statistics
+    from mbrl_lib.algorithms import mpc as mpc_loop
+    from mbrl_lib.campaign.summaries import iteration_statistics
 
     seen = []
     real = mpc_loop.evaluate
@@ -331,7 +333,7 @@ def test_iteration_statistics_are_those_of_the_evaluation_episodes(tmp_path, mon
 
 
 def test_experiment_one_is_its_own_row_also_while_its_run_goes_on(tmp_path, monkeypatch):
-    from mbrl_lib.experiments.report import write_report
+    from mbrl_lib.campaign.report import write_report
 
     out = tmp_path / "halfcheetah_multi_iter" / "seed1"
     stop_after(monkeypatch, 1)
@@ -346,7 +348,7 @@ def test_experiment_one_is_its_own_row_also_while_its_run_goes_on(tmp_path, monk
 def test_changed_since_counts_modified_files_but_not_files_added_later():
     # 3ebb5bf is the last commit before models/inference.py was split out of dynamics.py:
     # since then dynamics.py changed (it affects runs made there), inference.py is new.
-    from mbrl_lib.experiments.run_folder import changed_since
+    from mbrl_lib.experiments.git_provenance import changed_since
 
     changed = changed_since("3ebb5bf", ("mbrl_lib/models",))
     if changed is None:
@@ -359,7 +361,7 @@ def test_changed_since_counts_modified_files_but_not_files_added_later():
 def test_changed_since_ignores_comments_docstrings_and_yaml_layout_but_not_code(tmp_path):
     import subprocess
 
-    from mbrl_lib.experiments.run_folder import changed_since
+    from mbrl_lib.experiments.git_provenance import changed_since
 
     def git(*args):
         return subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True, text=True).stdout
@@ -398,8 +400,8 @@ def test_changed_since_ignores_comments_docstrings_and_yaml_layout_but_not_code(
 def test_provenance_lists_what_changed_between_the_segments_of_a_run(tmp_path):
     # A run begun at 3ebb5bf and continued at 5b435ce (both in this repository's history):
     # dynamics.py changed between them, so the later iterations ran other model code.
-    from mbrl_lib.experiments.report import provenance, provenance_table
-    from mbrl_lib.experiments.run_folder import changed_since
+    from mbrl_lib.campaign.provenance import provenance, provenance_table
+    from mbrl_lib.experiments.git_provenance import changed_since
 
     if changed_since("3ebb5bf", ("mbrl_lib/models",), until="5b435ce") is None:
         pytest.skip("not a git checkout with the full history")

@@ -7,12 +7,12 @@ import sys
 
 import pytest
 
+from mbrl_lib.campaign.sweep import expand, parse_grid, run_sweep
 from mbrl_lib.cli import main as mbrl
+from mbrl_lib.configs import ConfigError
 from mbrl_lib.experiments import budget as budget_module
 from mbrl_lib.experiments import load_config, run_experiment
-from mbrl_lib.experiments.config import ConfigError
 from mbrl_lib.experiments.run_folder import read_metrics
-from mbrl_lib.experiments.sweep import expand, parse_grid, run_sweep
 
 TINY = [
     "initial_batch_size=200", "batch_size=40", "num_agent_train_steps_per_iter=5", "hidden_size=16",

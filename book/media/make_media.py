@@ -53,13 +53,13 @@ import torch  # noqa: E402
 from torch import Tensor  # noqa: E402
 
 import mbrl_lib  # noqa: E402,F401  (registers the mbrl_lib/... environment ids)
+from mbrl_lib.algorithms.model_fit import build_model, fit_dynamics  # noqa: E402
+from mbrl_lib.algorithms.mpc import build_mpc_policy  # noqa: E402
+from mbrl_lib.algorithms.seeding import stream_seed  # noqa: E402
+from mbrl_lib.configs import ExperimentConfig  # noqa: E402
 from mbrl_lib.data import RandomPolicy, ReplayBuffer, collect_episodes, make_vector_env  # noqa: E402
 from mbrl_lib.envs import get_task  # noqa: E402
 from mbrl_lib.experiments import load_config  # noqa: E402
-from mbrl_lib.experiments.common import stream_seed  # noqa: E402
-from mbrl_lib.experiments.config import ExperimentConfig  # noqa: E402
-from mbrl_lib.experiments.model_fit import build_model, fit_dynamics  # noqa: E402
-from mbrl_lib.experiments.mpc_loop import build_mpc_policy  # noqa: E402
 from mbrl_lib.models import DynamicsModel  # noqa: E402
 from mbrl_lib.planning import MPCPolicy  # noqa: E402
 

@@ -18,7 +18,7 @@ model) lives in ``mbrl_lib.experiments``:
 * :func:`mixed_batch`: a SAC batch drawn from real and model data.
 
 The whole procedure, with these pieces in order, reads top to bottom in
-:meth:`mbrl_lib.experiments.mbpo_loop.MBPO.iteration`.
+:meth:`mbrl_lib.algorithms.mbpo.MBPO.iteration`.
 
 The assignment (CS285 HW4, Problem 6) reads the rollout length k as the switch between three
 algorithms (:data:`ROLLOUT_LENGTHS`): k = 0 is model-free SAC (no model data; the model is not

@@ -13,8 +13,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from mbrl_lib.experiments import clock
-from mbrl_lib.experiments.config import ExperimentConfig
+from mbrl_lib import clock
+from mbrl_lib.configs import ExperimentConfig
 
 SAFETY = 1.15
 """The next iteration is started only if 1.15 x its estimated time fits in the budget."""

@@ -151,7 +151,7 @@ def family_of(cfg: dict[str, Any]) -> str | None:
     ...            "num_eval_trajectories": 5})
     'random_shooting_reacher'
     """
-    from mbrl_lib.experiments.config import load_config
+    from mbrl_lib.configs import load_config
 
     wanted = _structure(cfg)
     matches = [f for f, (name, overrides) in sorted(FAMILIES.items())
@@ -166,7 +166,7 @@ def _config_chain(name: str) -> list[str]:
     """A shipped config's name and the names its ``base`` chain loads."""
     import yaml
 
-    from mbrl_lib.experiments.config import CONFIG_DIR
+    from mbrl_lib.configs import CONFIG_DIR
 
     chain: list[str] = []
     while name and name not in chain and (CONFIG_DIR / f"{name}.yaml").exists():
@@ -177,7 +177,7 @@ def _config_chain(name: str) -> list[str]:
 
 def tiny_run(family: str, folder: Path) -> list[dict[str, float]]:
     """The tiny run of ``family`` into ``folder``: its metrics rows without the timing columns."""
-    from mbrl_lib.experiments.config import load_config
+    from mbrl_lib.configs import load_config
     from mbrl_lib.experiments.run_folder import read_metrics
     from mbrl_lib.experiments.runner import run_experiment
 
@@ -201,6 +201,22 @@ def measure(family: str) -> dict[str, str]:
         np.random.set_state(states[1])
         random.setstate(states[2])
     return {"family": family, "machine": machine_slug(), "sha256": digest(rows)}
+
+
+def fingerprint_wanted() -> bool:
+    """Whether ``mbrl run`` / ``mbrl reproduce`` record fingerprints (``MBRL_FINGERPRINT=0``: no)."""
+    import os
+
+    return os.environ.get("MBRL_FINGERPRINT", "1") != "0"
+
+
+def measure_config(cfg: Any) -> dict[str, Any]:
+    """The fingerprint of the family of ``cfg`` (an :class:`~mbrl_lib.configs.ExperimentConfig`),
+    measured here, for a run segment of run_info.json (``run_experiment(behaviour=...)``)."""
+    family = family_of(cfg.to_dict())
+    if family is None:
+        return {"family": None, "why": "no config family takes this run's code paths"}
+    return measure(family)
 
 
 def golden_digest(family: str, slug: str) -> str | None:
@@ -262,7 +278,7 @@ def behaviour_since(info: dict[str, Any], cfg: dict[str, Any],
 
 _AT_COMMIT = """
 import json, pathlib, sys, tempfile
-from mbrl_lib.experiments.config import load_config
+from mbrl_lib.configs import load_config
 from mbrl_lib.experiments.run_folder import read_metrics
 from mbrl_lib.experiments.runner import run_experiment
 out = {}
@@ -287,7 +303,7 @@ def measure_at_commit(commit: str, families: list[str], root: Path | None = None
     import sys
     import tarfile
 
-    from mbrl_lib.experiments.run_folder import _ROOT
+    from mbrl_lib.experiments.git_provenance import _ROOT
 
     root = root or _ROOT
     with tempfile.TemporaryDirectory(prefix="mbrl-commit-") as tmp:

@@ -41,7 +41,7 @@ from typing import Any
 
 import torch
 
-from mbrl_lib.experiments.config import ExperimentConfig
+from mbrl_lib.configs import ExperimentConfig
 
 Machine = tuple[str, tuple[str, ...], int]
 """(CPU model with its family and model numbers, its vector extensions, torch threads)."""
@@ -106,10 +106,10 @@ def measure_eval_step_seconds(cfg: ExperimentConfig, rounds: int = 3) -> float:
     The global torch random state and the thread count are left as they were, so that a run
     measured in the middle is the same run as one that was not.
     """
+    from mbrl_lib.algorithms.model_fit import build_model
+    from mbrl_lib.algorithms.mpc import build_mpc_policy
     from mbrl_lib.envs import get_task
-    from mbrl_lib.experiments.common import resolve_device
-    from mbrl_lib.experiments.model_fit import build_model
-    from mbrl_lib.experiments.mpc_loop import build_mpc_policy
+    from mbrl_lib.experiments.preflight import resolve_device
 
     if cfg.algorithm != "mpc":
         raise ValueError(f"measure_eval_step_seconds times MPC planning; {cfg.algorithm!r} does not plan")

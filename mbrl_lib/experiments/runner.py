@@ -16,61 +16,24 @@ not plan (SAC, MBPO) always runs its iteration 0.
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
 import torch
 import yaml
 
+from mbrl_lib import clock
+from mbrl_lib.algorithms import build_algorithm
+from mbrl_lib.configs import ConfigError, ExperimentConfig, make_config, save_config
 from mbrl_lib.errors import NumericalError
-from mbrl_lib.experiments import clock, run_lock
+from mbrl_lib.experiments import run_lock
 from mbrl_lib.experiments.budget import Budget
-from mbrl_lib.experiments.common import check_env_id, resolve_device
-from mbrl_lib.experiments.config import ConfigError, ExperimentConfig, make_config, save_config
-from mbrl_lib.experiments.run_folder import RunFolder, code_version, config_digest, is_storage_error
+from mbrl_lib.experiments.git_provenance import code_version
+from mbrl_lib.experiments.preflight import check_env_id, check_planning_dtype, resolve_device
+from mbrl_lib.experiments.run_folder import RunFolder, config_digest, is_storage_error
+from mbrl_lib.experiments.skeleton import run_iterations
 
 KEEPS_ITS_CONFIG = "a run keeps its config to the end: start a new run in a fresh folder"
-
-
-def bf16_refusal(cfg: ExperimentConfig, device_type: str) -> str | None:
-    """Why a run of ``cfg`` on ``device_type`` is refused (bf16 planning where bf16 matmuls are
-    emulated, not forced), or None. ``run_experiment`` raises it; ``mbrl reproduce`` skips with it."""
-    from mbrl_lib.hardware import cpu_features, native_bf16_matmul
-
-    if cfg.algorithm != "mpc" or cfg.planning_dtype != "bfloat16" or cfg.allow_slow_bfloat16:
-        return None
-    if native_bf16_matmul(device_type):
-        return None
-    return ("planning_dtype=bfloat16 needs a CPU with AMX or AVX512-BF16 to be fast; this one has "
-            f"{' '.join(cpu_features()) or 'neither'}, so bf16 matmuls would be emulated and planning "
-            "would run many times slower than in float32 (the returns stay valid). Use "
-            "--set planning_dtype=float32, or force it with --set allow_slow_bfloat16=true")
-
-
-def check_planning_dtype(cfg: ExperimentConfig, device: torch.device) -> None:
-    """Refuse bfloat16 planning where bf16 matmuls are emulated, unless it is forced, and
-    int8 planning off CPU."""
-    if (why := bf16_refusal(cfg, device.type)) is not None:
-        raise ConfigError(why)
-    if cfg.algorithm == "mpc" and cfg.planning_dtype == "int8" and device.type != "cpu":
-        raise ConfigError(f"planning_dtype=int8 runs on CPU only (fbgemm), this run is on {device.type}; "
-                          "use --set planning_dtype=float32 or bfloat16")
-
-
-def fingerprint_wanted() -> bool:
-    """Whether ``mbrl run`` / ``mbrl reproduce`` record fingerprints (``MBRL_FINGERPRINT=0``: no)."""
-    return os.environ.get("MBRL_FINGERPRINT", "1") != "0"
-
-
-def measured_behaviour(cfg: ExperimentConfig) -> dict:
-    """The fingerprint of ``cfg``'s config family, measured here, for run_info.json's segment."""
-    from mbrl_lib.experiments.fingerprint import family_of, measure
-
-    family = family_of(cfg.to_dict())
-    if family is None:
-        return {"family": None, "why": "no config family takes this run's code paths"}
-    return measure(family)
 
 
 def default_out_dir(cfg: ExperimentConfig) -> Path:
@@ -80,7 +43,7 @@ def default_out_dir(cfg: ExperimentConfig) -> Path:
 def run_experiment(
     cfg: ExperimentConfig, out: str | Path | None = None, resume: bool = False,
     command: str | None = None, hours: float | None = None, discard_checkpoint_when_done: bool = False,
-    plots: bool = True, log: bool = True, fingerprint: bool = False,
+    plots: bool = True, log: bool = True, behaviour: dict | None = None,
 ) -> list[dict]:
     """Run ``cfg`` into the folder ``out`` (default ``runs/<name>/seed<seed>``); returns metrics rows.
 
@@ -95,11 +58,11 @@ def run_experiment(
     (about a second each time: most of a small run's time in a notebook that draws its own).
     ``log=False``: print nothing per iteration (with ``progress: false`` a run prints one line
     per iteration; warnings and errors are raised or printed as always).
-    ``fingerprint``: before any work, measure the behavioural fingerprint of the run's config
-    family (a tiny run, seconds: :mod:`mbrl_lib.experiments.fingerprint`) and record it in the
-    segment of run_info.json, so the report can tell later whether the code still behaves as it
-    did for this run (``mbrl run`` and ``mbrl reproduce`` do; ``MBRL_FINGERPRINT=0`` turns it off
-    there).
+    ``behaviour``: the fingerprint of the code that runs (:func:`fingerprint.measure_config
+    <mbrl_lib.experiments.fingerprint.measure_config>`), recorded in this segment of
+    run_info.json, so that the report can tell later whether the code still behaves as it did
+    for this run (``mbrl run`` and ``mbrl reproduce`` measure it; ``MBRL_FINGERPRINT=0`` turns
+    that off).
     """
     if hours is not None and not (hours > 0 and hours < float("inf")):
         raise ConfigError(f"hours must be a positive number, got {hours!r}")
@@ -115,7 +78,7 @@ def run_experiment(
     try:
         # one writer per folder: a second process fails here at once, naming this one
         with run_lock.hold(out):
-            return _run_locked(cfg, folder, resume, command, hours, discard_checkpoint_when_done, fingerprint)
+            return _run_locked(cfg, folder, resume, command, hours, discard_checkpoint_when_done, behaviour)
     except KeyboardInterrupt as err:     # SIGINT, or SIGTERM under signals.graceful_stop
         err.run_folder = out
         raise
@@ -153,7 +116,7 @@ def _resumed_config(cfg: ExperimentConfig, folder: RunFolder) -> ExperimentConfi
 
 
 def _run_locked(cfg: ExperimentConfig, folder: RunFolder, resume: bool, command: str | None,
-                hours: float | None, discard_checkpoint_when_done: bool, fingerprint: bool = False) -> list[dict]:
+                hours: float | None, discard_checkpoint_when_done: bool, behaviour: dict | None = None) -> list[dict]:
     """:func:`run_experiment` once the folder's lock is held."""
     out = folder.root
     if resume:
@@ -182,8 +145,6 @@ def _run_locked(cfg: ExperimentConfig, folder: RunFolder, resume: bool, command:
     code = code_version()     # of the code that runs now (uncommitted library edits: git_dirty)
     from mbrl_lib.envs import task_revision
 
-    behaviour = measured_behaviour(cfg) if fingerprint else None
-
     folder.start_segment(
         command or " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]), code, str(device),
         config_digest(folder.config_path), 0 if checkpoint is None else checkpoint.iteration + 1, hours,
@@ -204,14 +165,10 @@ def _run_locked(cfg: ExperimentConfig, folder: RunFolder, resume: bool, command:
     started = clock.now()
     stopped, rows, signal_name = "error", [], None
     try:
-        if cfg.algorithm == "mpc":
-            from mbrl_lib.experiments.mpc_loop import run_mpc
-
-            rows = run_mpc(cfg, folder, device, checkpoint, budget)
-        else:
-            from mbrl_lib.experiments.mbpo_loop import run_mbpo
-
-            rows = run_mbpo(cfg, folder, device, checkpoint, budget)
+        algorithm = build_algorithm(cfg, device)     # the registry: config's algorithm -> class
+        if info := algorithm.run_info():
+            folder.update_info(**info)
+        rows = run_iterations(cfg, folder, algorithm, checkpoint, budget)
         stopped = "finished" if len(rows) >= cfg.num_iters else "budget"
     except KeyboardInterrupt as err:     # Ctrl-C, or a signal under signals.graceful_stop
         stopped, signal_name = "signal", getattr(err, "name", "SIGINT")

@@ -15,7 +15,7 @@ evaluation steps of a CEM-4 cheetah iteration took 55 min on one AVX2 core, and 
 plans as many steps again: without the split, a working session shorter than the two together
 could never finish one.
 
-An algorithm (:class:`Algorithm`) owns its models, buffers and the per-step model losses; the
+An algorithm (:class:`~mbrl_lib.algorithms.base.Algorithm`) owns its models, buffers and the per-step model losses; the
 skeleton owns the metrics rows, the clock and everything written to the run folder. A
 :class:`~mbrl_lib.errors.NumericalError` inside an iteration stops the run with the iteration
 and the algorithm's advice added; the folder keeps the checkpoint of the last complete one.
@@ -23,67 +23,17 @@ and the algorithm's advice added; the folder keeps the checkpoint of the last co
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
 from typing import Any
 
 from tqdm.auto import tqdm
 
+from mbrl_lib.algorithms.base import Algorithm
+from mbrl_lib.clock import Stopwatch
+from mbrl_lib.configs import ExperimentConfig
 from mbrl_lib.errors import NumericalError
 from mbrl_lib.experiments.budget import Budget
-from mbrl_lib.experiments.common import Stopwatch
-from mbrl_lib.experiments.config import ExperimentConfig
 from mbrl_lib.experiments.plots import save_run_plots
 from mbrl_lib.experiments.run_folder import Checkpoint, RunFolder
-
-
-class Algorithm(ABC):
-    """What the skeleton needs of an algorithm (MPC with data aggregation, MBPO)."""
-
-    env_steps: int = 0
-    """Real environment steps collected so far."""
-    losses: list[tuple[int, int, float]]
-    """Dynamics training loss per gradient step: (iteration, global step, loss)."""
-
-    splits_iterations: bool = False
-    """Whether :meth:`collect` and :meth:`finish` make up :meth:`iteration` (see the module
-    docstring); the algorithm's :meth:`state` and :meth:`buffers` between the two must be all
-    that :meth:`finish` needs, together with what :meth:`collect` returned."""
-
-    @abstractmethod
-    def iteration(self, it: int, clock: Stopwatch) -> dict[str, Any]:
-        """Run iteration ``it``; return its metrics row (``iteration``, ``eval_return``, ...)."""
-
-    def collect(self, it: int) -> dict[str, Any]:
-        """The first half of iteration ``it`` (when :attr:`splits_iterations`): gather its data
-        into the buffers; returns what :meth:`finish` needs of it (plain numbers, they go into
-        a checkpoint), including ``seconds``, the time the half took."""
-        raise NotImplementedError
-
-    def finish(self, it: int, collected: dict[str, Any], clock: Stopwatch) -> dict[str, Any]:
-        """The second half of iteration ``it``: everything after :meth:`collect`; returns the
-        metrics row as :meth:`iteration` does."""
-        raise NotImplementedError
-
-    @abstractmethod
-    def state(self) -> dict[str, Any]:
-        """The algorithm's part of a checkpoint (torch-serialisable)."""
-
-    @abstractmethod
-    def buffers(self) -> dict[str, Any]:
-        """Replay buffers to checkpoint, by name (each has ``save(path)``)."""
-
-    @abstractmethod
-    def restore(self, checkpoint: Checkpoint) -> None:
-        """Load :meth:`state` and :meth:`buffers` from a checkpoint."""
-
-    @abstractmethod
-    def advice(self, cfg: ExperimentConfig) -> str:
-        """What to try when the run diverges (a sentence)."""
-
-    def summary(self, row: dict[str, Any]) -> str:
-        """One line per iteration for ``progress=false`` runs."""
-        return (f"eval_return {row['eval_return']:.2f} +- {row['eval_return_std']:.2f}, "
-                f"env_steps {row['env_steps']}, {row['iter_seconds']:.0f} s")
 
 
 def run_iterations(cfg: ExperimentConfig, folder: RunFolder, algorithm: Algorithm,
@@ -158,4 +108,4 @@ def run_iterations(cfg: ExperimentConfig, folder: RunFolder, algorithm: Algorith
     return rows
 
 
-__all__ = ["Algorithm", "run_iterations"]
+__all__ = ["run_iterations"]

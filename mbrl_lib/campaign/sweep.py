@@ -23,8 +23,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mbrl_lib.experiments import clock
-from mbrl_lib.experiments.config import ConfigError
+from mbrl_lib import clock
+from mbrl_lib.configs import ConfigError
 
 RESUMABLE_KEYS = ("num_threads", "device", "progress")
 """Config keys that may differ between the segments of one run (they do not change results)."""
@@ -88,7 +88,7 @@ class Outcome:
 
 
 def load_spec_config(spec: RunSpec):
-    from mbrl_lib.experiments.config import load_config
+    from mbrl_lib.configs import load_config
 
     return load_config(spec.config, list(spec.overrides) + ["progress=false"], seed=spec.seed)
 
@@ -122,8 +122,9 @@ def run_spec(spec: RunSpec, hours: float | None = None) -> Outcome:
 
 def _run_held(spec: RunSpec, cfg, state: str, hours: float | None) -> Outcome:
     """:func:`run_spec` with the run folder's lock held."""
-    from mbrl_lib.experiments.config import load_config
-    from mbrl_lib.experiments.runner import fingerprint_wanted, run_experiment
+    from mbrl_lib.configs import load_config
+    from mbrl_lib.experiments.fingerprint import fingerprint_wanted, measure_config
+    from mbrl_lib.experiments.runner import run_experiment
 
     args = spec.resume_command() if state == "partial" else spec.command()
     args.append("--discard-checkpoint-when-done")
@@ -133,7 +134,7 @@ def _run_held(spec: RunSpec, cfg, state: str, hours: float | None) -> Outcome:
         cfg = load_config(spec.out / "config.yaml", list(spec.resumable) + ["progress=false"])
     started = clock.now()
     rows = run_experiment(cfg, spec.out, resume=state == "partial", command=shlex.join(args), hours=hours,
-                          discard_checkpoint_when_done=True, fingerprint=fingerprint_wanted())
+                          discard_checkpoint_when_done=True, behaviour=measure_config(cfg) if fingerprint_wanted() else None)
     final = float(rows[-1]["eval_return"]) if rows else float("nan")
     done = status(spec.out, cfg.num_iters) == "done"
     return Outcome(spec, "finished" if done else "stopped", final, clock.now() - started)
@@ -145,9 +146,9 @@ def _first_iteration_too_long(spec: RunSpec, hours: float) -> str:
     same experiment (the slowest, its time rescaled to this machine where another made it,
     see :mod:`~mbrl_lib.experiments.pace`) or, for an MPC run with no seed measured yet, from
     one evaluation step timed here; with the budget's margin."""
+    from mbrl_lib.campaign.summaries import seed_runs
     from mbrl_lib.experiments.budget import SAFETY
     from mbrl_lib.experiments.pace import PlanningPace, iteration_segment
-    from mbrl_lib.experiments.report import seed_runs
     from mbrl_lib.experiments.run_folder import RunFolder, read_metrics
 
     cfg = load_spec_config(spec)
@@ -184,8 +185,8 @@ def expand(config: str, seeds: Sequence[int], grid: Sequence[tuple[str, Sequence
     the config's name followed by ``-key-value`` per grid key, as ``mbrl reproduce`` names
     its variants. Raises :class:`ConfigError` for any bad key or value, before any run.
     """
-    from mbrl_lib.experiments.common import check_env_id
-    from mbrl_lib.experiments.config import load_config, parse_override
+    from mbrl_lib.configs import load_config, parse_override
+    from mbrl_lib.experiments.preflight import check_env_id
 
     if not seeds:
         raise ConfigError("--seeds: give at least one seed")

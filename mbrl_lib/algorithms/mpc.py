@@ -8,7 +8,7 @@
 
 The first iteration therefore evaluates a model of random data alone (the first assignment's
 first experiment); later iterations show what on-policy data adds. Resume, time budget,
-checkpoints and logs are the shared skeleton's (:mod:`mbrl_lib.experiments.skeleton`); a time
+checkpoints and logs are the run's skeleton's (:mod:`mbrl_lib.experiments.skeleton`); a time
 budget can also stop a run between the collection of an iteration and its training.
 """
 
@@ -22,21 +22,14 @@ from typing import Any
 import numpy as np
 import torch
 
+from mbrl_lib.algorithms.base import Algorithm, CheckpointView
+from mbrl_lib.algorithms.episodes import evaluate, make_env, metrics_row
+from mbrl_lib.algorithms.model_fit import build_model, fit_dynamics
+from mbrl_lib.algorithms.seeding import stream_seed, torch_generator
+from mbrl_lib.clock import Stopwatch
+from mbrl_lib.configs import ExperimentConfig
 from mbrl_lib.data import RandomPolicy, ReplayBuffer, collect_episodes
 from mbrl_lib.envs import get_task
-from mbrl_lib.experiments.budget import Budget
-from mbrl_lib.experiments.common import (
-    Stopwatch,
-    evaluate,
-    make_env,
-    metrics_row,
-    stream_seed,
-    torch_generator,
-)
-from mbrl_lib.experiments.config import ExperimentConfig
-from mbrl_lib.experiments.model_fit import build_model, fit_dynamics
-from mbrl_lib.experiments.run_folder import Checkpoint, RunFolder
-from mbrl_lib.experiments.skeleton import Algorithm, run_iterations
 from mbrl_lib.hardware import cpu_features, native_bf16_matmul
 from mbrl_lib.models import DynamicsModel
 from mbrl_lib.planning import CEM, ICEM, MPPI, MPCPolicy, RandomShooting
@@ -147,6 +140,13 @@ class MPCWithAggregation(Algorithm):
     splits_iterations = True
 
     def __init__(self, cfg: ExperimentConfig, device: torch.device) -> None:
+        if cfg.planning_dtype == "bfloat16" and not native_bf16_matmul(device.type):
+            # only when forced (allow_slow_bfloat16; run_experiment refuses it otherwise)
+            warnings.warn(
+                "planning_dtype=bfloat16 on a CPU without AMX or AVX512-BF16 "
+                f"(has: {' '.join(cpu_features()) or 'none of them'}): bf16 matmuls are emulated "
+                "here and planning will be many times slower than in float32. The results "
+                "stay valid; for speed use --set planning_dtype=float32.", stacklevel=2)
         self.cfg = cfg
         self.task = get_task(cfg.env_id)
         self.model = build_model(cfg, self.task.obs_dim, self.task.act_dim, device)
@@ -224,7 +224,7 @@ class MPCWithAggregation(Algorithm):
     def buffers(self) -> dict[str, Any]:
         return {"buffer": self.buffer}
 
-    def restore(self, checkpoint: Checkpoint) -> None:
+    def restore(self, checkpoint: CheckpointView) -> None:
         self.model.load_state_dict(checkpoint.state["model"])
         self.model.load_optimizer_state_dict(checkpoint.state["optimizer"])
         self.buffer = ReplayBuffer.load(checkpoint.file("buffer.npz"))
@@ -232,6 +232,19 @@ class MPCWithAggregation(Algorithm):
     def advice(self, cfg: ExperimentConfig) -> str:
         return (f"Try a smaller learning_rate (now {cfg.learning_rate:g}), e.g. --set learning_rate=1e-4 "
                 "in a fresh run folder")
+
+    def run_info(self) -> dict[str, Any]:
+        planning = planning_cost(self.cfg, self.model, self.task)
+        planning["dtype"] = next(name for name, dt in _DTYPES.items() if dt == self.inference_dtype)
+        # the kernels of the planning dtype here (int8, or oneDNN for float32 on AMD CPUs, else bmm)
+        planning["cpu_gemm"] = self.model.inference_kernels(self.inference_dtype)
+        if self.dtype_timings_ms:
+            planning["dtype_ms_per_model_call"] = self.dtype_timings_ms
+        # auto re-times on every start, and the kernels follow the CPU, so a run continued on
+        # another machine may plan otherwise there: each segment keeps its own choice, the
+        # top-level entry the newest one
+        return {"planning": planning,
+                "segment": {"planning_dtype": planning["dtype"], "cpu_gemm": planning["cpu_gemm"]}}
 
     def summary(self, row: dict[str, Any]) -> str:
         if not np.isnan(row["eval_return"]):
@@ -243,32 +256,6 @@ class MPCWithAggregation(Algorithm):
             returns = "no evaluation episodes (a model-only run)"
         return (f"{returns}, dynamics_loss {row['dynamics_loss']:.4f}, env_steps {row['env_steps']}, "
                 f"{row['iter_seconds']:.0f} s")
-
-
-def run_mpc(cfg: ExperimentConfig, folder: RunFolder, device: torch.device,
-            checkpoint: Checkpoint | None = None, budget: Budget | None = None) -> list[dict]:
-    """Run (or resume) Algorithm 1; returns the metrics rows. See the module docstring."""
-    if cfg.planning_dtype == "bfloat16" and not native_bf16_matmul(device.type):
-        # only when forced (allow_slow_bfloat16; run_experiment refuses it otherwise)
-        warnings.warn(
-            "planning_dtype=bfloat16 on a CPU without AMX or AVX512-BF16 "
-            f"(has: {' '.join(cpu_features()) or 'none of them'}): bf16 matmuls are emulated "
-            "here and planning will be many times slower than in float32. The results "
-            "stay valid; for speed use --set planning_dtype=float32.", stacklevel=2)
-    algorithm = MPCWithAggregation(cfg, device)
-    planning = planning_cost(cfg, algorithm.model, algorithm.task)
-    planning["dtype"] = next(name for name, dt in _DTYPES.items() if dt == algorithm.inference_dtype)
-    # the kernels of the planning dtype here (int8, or oneDNN for float32 on AMD CPUs, else
-    # bmm)
-    planning["cpu_gemm"] = algorithm.model.inference_kernels(algorithm.inference_dtype)
-    if algorithm.dtype_timings_ms:
-        planning["dtype_ms_per_model_call"] = algorithm.dtype_timings_ms
-    # auto re-times on every start, and the kernels follow the CPU, so a run continued on
-    # another machine may plan otherwise there: each segment keeps its own choice, the
-    # top-level entry the newest one
-    folder.update_info(planning=planning, segment={"planning_dtype": planning["dtype"],
-                                                   "cpu_gemm": planning["cpu_gemm"]})
-    return run_iterations(cfg, folder, algorithm, checkpoint, budget)
 
 
 def planning_cost(cfg: ExperimentConfig, model: DynamicsModel, task) -> dict[str, Any]:
@@ -297,5 +284,5 @@ def planning_cost(cfg: ExperimentConfig, model: DynamicsModel, task) -> dict[str
     }
 
 
-__all__ = ["MPCWithAggregation", "build_model", "build_mpc_policy", "choose_planning_dtype", "fit_dynamics",
-           "planning_cost", "planning_inference_dtype", "run_mpc"]
+__all__ = ["MPCWithAggregation", "build_mpc_policy", "choose_planning_dtype", "planning_cost",
+           "planning_inference_dtype"]

@@ -1,4 +1,4 @@
-"""The run's clock: wall time that leaves out the time the process spent stopped.
+"""A run's clock: wall time that leaves out the time the process spent stopped.
 
 A scheduler may pause a job with SIGSTOP and continue it hours later with SIGCONT. A plain
 monotonic clock counts that pause as work, so an iteration that was paused looks slow: the
@@ -26,7 +26,7 @@ from __future__ import annotations
 import threading
 import time
 
-__all__ = ["MIN_GAP", "TICK", "now", "stopped_seconds", "watch"]
+__all__ = ["MIN_GAP", "TICK", "Stopwatch", "now", "stopped_seconds", "watch"]
 
 TICK = 0.25
 """Seconds between two looks of the watching thread."""
@@ -77,3 +77,16 @@ def stopped_seconds() -> float:
 def now() -> float:
     """Monotonic seconds less the stopped time seen so far (start the watch first: :func:`watch`)."""
     return time.monotonic() - stopped_seconds()
+
+
+class Stopwatch:
+    """Seconds since it was made, plus ``already``; time the process spent stopped (SIGSTOP)
+    is left out (see the module docstring)."""
+
+    def __init__(self, already: float = 0.0) -> None:
+        self.already = already
+        self.start = now()
+
+    @property
+    def total(self) -> float:
+        return self.already + now() - self.start

@@ -14,7 +14,7 @@ that go past the assignments (iCEM, MPPI, PETS-style planning on the cheetah; th
 one-iteration runs of :data:`PETS_DIAGNOSIS`).
 
 ``--engine ray`` sends the queue to a Ray cluster, one task per run (see
-:mod:`mbrl_lib.experiments.sweep`). ``--hours H`` is a budget for the whole queue: each run gets what is left of it and stops at
+:mod:`mbrl_lib.campaign.sweep`). ``--hours H`` is a budget for the whole queue: each run gets what is left of it and stops at
 the last iteration boundary that fits (an MPC run possibly after an iteration's data collection),
 keeping one verified checkpoint in its folder; a missing run is not started when another seed
 of it took longer over its iteration 0 than the budget leaves (its time rescaled to this machine
@@ -32,8 +32,8 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mbrl_lib.experiments import clock
-from mbrl_lib.experiments.sweep import (
+from mbrl_lib import clock
+from mbrl_lib.campaign.sweep import (
     RESUMABLE_KEYS,
     RunSpec,
     load_spec_config,
@@ -137,13 +137,13 @@ BEYOND_ASSIGNMENTS: list[Experiment] = [
 
 def specs(results: str | Path = "results", only: str | None = None, seeds=(1,),
           extra: tuple[str, ...] = (), beyond: bool = False, exact: bool = False) -> list[RunSpec]:
-    """The queue as :class:`~mbrl_lib.experiments.sweep.RunSpec` s, every config checked first.
+    """The queue as :class:`~mbrl_lib.campaign.sweep.RunSpec` s, every config checked first.
 
     ``only``: experiments whose name contains it (a glob pattern), or, with ``exact``, the one
     experiment of that name. ``beyond``: the queue of :data:`BEYOND_ASSIGNMENTS` instead of the
     assignments' one.
     """
-    from mbrl_lib.experiments.config import ConfigError, load_config
+    from mbrl_lib.configs import ConfigError, load_config
 
     pool = BEYOND_ASSIGNMENTS if beyond else EXPERIMENTS
     if exact and only is None:
@@ -177,7 +177,7 @@ def reproduce(results: str | Path = "results", only: str | None = None, seeds=(1
     Each run is exactly what the printed ``mbrl run`` command would do (that command is what
     its run_info.json records). Locally the queue runs one run after another and stops at a
     failure (naming the run); with ``engine="ray"`` every run is a Ray task
-    (:mod:`mbrl_lib.experiments.sweep`), failures are reported and the others go on.
+    (:mod:`mbrl_lib.campaign.sweep`), failures are reported and the others go on.
     """
     results = Path(results)
     if engine == "ray" and not any(o.startswith("num_threads=") for o in extra):
@@ -230,9 +230,9 @@ def _pace(spec: RunSpec, state: str) -> str:
     experiment), and where that was measured; empty when nothing was.
     """
 
+    from mbrl_lib.campaign.summaries import made_on_previous_task, seed_runs
     from mbrl_lib.experiments.budget import estimate_collection_seconds, estimate_iteration_seconds
     from mbrl_lib.experiments.pace import PlanningPace, cpu_name, iteration_segment
-    from mbrl_lib.experiments.report import made_on_previous_task, seed_runs
     from mbrl_lib.experiments.run_folder import COLLECTED_SUFFIX, RunFolder, read_metrics
 
     def where(run: Path, whole: bool = False) -> str:
@@ -300,7 +300,7 @@ def _pace(spec: RunSpec, state: str) -> str:
 
 def _cannot_run_here(cfg) -> str | None:
     """Why this machine would refuse a run of ``cfg`` (the runner's rule), or None."""
-    from mbrl_lib.experiments.runner import bf16_refusal
+    from mbrl_lib.experiments.preflight import bf16_refusal
 
     return bf16_refusal(cfg, "cuda" if cfg.device.startswith("cuda") else "cpu")
 

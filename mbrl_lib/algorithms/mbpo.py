@@ -19,7 +19,7 @@ binomial, as from one buffer). Two choices are kept as options, to be measured a
 ``mbpo_rollout_chunk`` > 1 (the rollouts of that many updates branched in one batch with the
 actor at the chunk's start, faster).
 The whole procedure is :meth:`MBPO.iteration`, top to bottom; resume, time budget,
-checkpoints and logs are the shared skeleton's (:mod:`mbrl_lib.experiments.skeleton`).
+checkpoints and logs are the run's skeleton's (:mod:`mbrl_lib.experiments.skeleton`).
 """
 
 from __future__ import annotations
@@ -32,22 +32,15 @@ from tqdm.auto import tqdm
 
 from mbrl_lib.agents.mbpo import ModelReplayBuffer, branch_rollouts, mixed_batch
 from mbrl_lib.agents.sac import SACAgent, SACConfig
+from mbrl_lib.algorithms.base import Algorithm, CheckpointView
+from mbrl_lib.algorithms.episodes import evaluate, make_env, metrics_row
+from mbrl_lib.algorithms.model_fit import build_model, fit_dynamics
+from mbrl_lib.algorithms.seeding import stream_seed, torch_generator
+from mbrl_lib.clock import Stopwatch
+from mbrl_lib.configs import ExperimentConfig
 from mbrl_lib.data import RandomPolicy, ReplayBuffer, collect_episodes
 from mbrl_lib.envs import get_task
 from mbrl_lib.errors import NumericalError
-from mbrl_lib.experiments.budget import Budget
-from mbrl_lib.experiments.common import (
-    Stopwatch,
-    evaluate,
-    make_env,
-    metrics_row,
-    stream_seed,
-    torch_generator,
-)
-from mbrl_lib.experiments.config import ExperimentConfig
-from mbrl_lib.experiments.model_fit import build_model, fit_dynamics
-from mbrl_lib.experiments.run_folder import Checkpoint, RunFolder
-from mbrl_lib.experiments.skeleton import Algorithm, run_iterations
 
 
 def build_agent(cfg: ExperimentConfig, task, device: torch.device) -> SACAgent:
@@ -162,7 +155,7 @@ class MBPO(Algorithm):
         # update on), so it is part of the resume point; in its own file, each state once
         return {"buffer": self.real, **({"model_buffer": self.imagined} if self.imagined is not None else {})}
 
-    def restore(self, checkpoint: Checkpoint) -> None:
+    def restore(self, checkpoint: CheckpointView) -> None:
         state = checkpoint.state
         self.agent.load_state_dict(state["agent"])
         if self.model is not None:
@@ -183,10 +176,4 @@ class MBPO(Algorithm):
                 f"env_steps {row['env_steps']}, {row['iter_seconds']:.0f} s")
 
 
-def run_mbpo(cfg: ExperimentConfig, folder: RunFolder, device: torch.device,
-             checkpoint: Checkpoint | None = None, budget: Budget | None = None) -> list[dict]:
-    """Run (or resume) MBPO / Dyna / SAC as the module docstring says; returns the metrics rows."""
-    return run_iterations(cfg, folder, MBPO(cfg, device), checkpoint, budget)
-
-
-__all__ = ["MBPO", "build_agent", "run_mbpo"]
+__all__ = ["MBPO", "build_agent"]

@@ -8,9 +8,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from mbrl_lib.algorithms.seeding import stream_seed, torch_generator
+from mbrl_lib.configs import ExperimentConfig
 from mbrl_lib.data import ReplayBuffer
-from mbrl_lib.experiments.common import stream_seed, torch_generator
-from mbrl_lib.experiments.config import ExperimentConfig
 from mbrl_lib.models import DynamicsModel
 
 
