@@ -32,7 +32,7 @@ from mbrl_lib.data import RandomPolicy, ReplayBuffer, collect_episodes
 from mbrl_lib.envs import get_task
 from mbrl_lib.hardware import cpu_features, native_bf16_matmul
 from mbrl_lib.models import DynamicsModel
-from mbrl_lib.planning import CEM, ICEM, MPPI, MPCPolicy, RandomShooting
+from mbrl_lib.planning import MPCPolicy, build_planner
 
 _DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "int8": torch.qint8}
 
@@ -105,23 +105,7 @@ def build_mpc_policy(cfg: ExperimentConfig, model: DynamicsModel, task, seed: in
         warm_start=cfg.mpc_warm_start,
         generator=torch_generator(seed, model.device),
     )
-    if cfg.mpc_strategy == "cem":
-        planner = CEM(
-            num_iters=cfg.cem_num_iters, num_elites=cfg.cem_num_elites, alpha=cfg.cem_alpha, **common
-        )
-    elif cfg.mpc_strategy == "icem":
-        planner = ICEM(
-            num_iters=cfg.cem_num_iters, num_elites=cfg.cem_num_elites, alpha=cfg.icem_alpha,
-            noise_beta=cfg.icem_noise_beta, population_decay=cfg.icem_population_decay,
-            keep_elites=cfg.icem_keep_elites, **common,
-        )
-    elif cfg.mpc_strategy == "mppi":
-        planner = MPPI(
-            temperature=cfg.mppi_temperature, noise_std=cfg.mppi_noise_std,
-            noise_beta=cfg.mppi_noise_beta, num_iters=cfg.mppi_num_iters, **common,
-        )
-    else:
-        planner = RandomShooting(**common)
+    planner = build_planner(cfg, **common)         # the registry: mpc_strategy -> planner class
     return MPCPolicy(
         model,
         task,

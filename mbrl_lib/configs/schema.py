@@ -25,6 +25,8 @@ from typing import Any, Literal, get_args, get_origin
 
 import yaml
 
+from mbrl_lib.planning.registry import PLANNERS, planner_config_fields
+
 CONFIG_DIR = Path(__file__).resolve().parent
 
 
@@ -32,9 +34,19 @@ class ConfigError(ValueError):
     """A config key or value that cannot be used; the message says which and what is valid."""
 
 
+_PlannerKeys = dataclasses.make_dataclass("_PlannerKeys", planner_config_fields())
+_PlannerKeys.__doc__ = """The config keys the registered planners declare (their ``Settings``)."""
+
+
 @dataclass
-class ExperimentConfig:
-    """Everything one run needs. Defaults follow the second assignment's MPC configuration."""
+class ExperimentConfig(_PlannerKeys):
+    """Everything one run needs. Defaults follow the second assignment's MPC configuration.
+
+    The keys of each planner (``cem_*``, ``icem_*``, ``mppi_*``) are its own section, declared
+    with their types, defaults and docs beside the planner (``CEMSettings`` and the like in
+    :mod:`mbrl_lib.planning`) and checked by it; in YAML and ``--set`` they are flat keys like
+    every other.
+    """
 
     # --- what to run
     name: str = "experiment"
@@ -88,35 +100,16 @@ class ExperimentConfig:
     """Give each member a bootstrap resample of the data instead of independent batches only."""
 
     # --- planning (MPC)
-    mpc_strategy: Literal["random", "cem", "icem", "mppi"] = "random"
-    """Action selection: random shooting, the cross-entropy method, iCEM (Pinneri et al. 2020) or
-    MPPI (Williams et al. 2017)."""
+    mpc_strategy: str = "random"
+    """Action selection, a registered planner (:data:`mbrl_lib.planning.PLANNERS`): ``random``
+    shooting, ``cem`` (the cross-entropy method), ``icem`` (Pinneri et al. 2020) or ``mppi``
+    (Williams et al. 2017)."""
     mpc_horizon: int = 10
     """Planning horizon H (steps imagined per candidate)."""
     mpc_num_action_sequences: int = 1000
     """Candidate action sequences K per planning step."""
-    cem_num_iters: int = 4
-    """CEM iterations M (refits of the sampling distribution)."""
-    cem_num_elites: int = 5
-    """CEM elites J: the best sequences the Gaussian is refit on."""
-    cem_alpha: float = 1.0
-    """CEM smoothing: new mean = alpha * elite mean + (1 - alpha) * old mean (same for std)."""
-    icem_noise_beta: float = 2.0
-    """iCEM: exponent of the colored noise along time (0 white; larger: smoother sequences)."""
-    icem_population_decay: float = 1.25
-    """iCEM: the population shrinks by this factor per iteration (>= 1)."""
-    icem_keep_elites: float = 0.3
-    """iCEM: fraction of the elites carried to the next iteration and (shifted) to the next step."""
-    icem_alpha: float = 0.9
-    """iCEM: weight of the new elite statistics in each refit (the paper's momentum 0.1)."""
-    mppi_temperature: float = 1.0
-    """MPPI: temperature lambda of the exponential weights, in units of imagined return (> 0)."""
-    mppi_noise_std: float | None = None
-    """MPPI: std of the perturbations (null: (high - low) / sqrt(12), the uniform std)."""
-    mppi_noise_beta: float = 0.0
-    """MPPI: exponent of the colored noise of the perturbations (0 white, as the paper)."""
-    mppi_num_iters: int = 1
-    """MPPI: updates of the plan per decision (warm start carries it between decisions)."""
+    # the planners' own keys (cem_*, icem_*, mppi_*) are declared by the planners themselves
+    # (each planner's Settings, mbrl_lib.planning) and come in through _PlannerKeys
     propagation: Literal["expectation", "ts1", "tsinf"] = "expectation"
     """How imagined states move through the ensemble: every member rolls its own trajectory and
     returns are averaged (``expectation``), or PETS trajectory sampling TS1 / TS-inf."""
@@ -188,9 +181,7 @@ class ExperimentConfig:
         """Check values that types alone cannot; raise :class:`ConfigError` naming the key."""
         positive = [
             "num_iters", "num_envs", "ensemble_size", "hidden_size", "train_batch_size",
-            "mpc_horizon", "mpc_num_action_sequences", "cem_num_iters", "cem_num_elites",
-            "mppi_num_iters",
-            "num_particles", "sac_hidden_size", "sac_num_layers", "sac_num_critics",
+            "mpc_horizon", "mpc_num_action_sequences", "num_particles", "sac_hidden_size", "sac_num_layers", "sac_num_critics",
             "sac_batch_size", "num_threads", "mbpo_rollouts_per_update", "mbpo_model_buffer_size",
             "mbpo_rollout_chunk",
         ]
@@ -210,23 +201,16 @@ class ExperimentConfig:
             raise ConfigError(f"ep_len must be >= 1 or null, got {self.ep_len}")
         if self.initial_batch_size < 1:
             raise ConfigError("initial_batch_size must be >= 1: the first model fit needs data")
-        if self.cem_num_elites > self.mpc_num_action_sequences:
-            raise ConfigError(
-                f"cem_num_elites ({self.cem_num_elites}) must not exceed mpc_num_action_sequences "
-                f"({self.mpc_num_action_sequences})"
-            )
-        for key in ("icem_noise_beta", "mppi_noise_beta"):
-            if getattr(self, key) < 0:
-                raise ConfigError(f"{key} must be >= 0, got {getattr(self, key)}")
-        if self.icem_population_decay < 1:
-            raise ConfigError(f"icem_population_decay must be >= 1, got {self.icem_population_decay}")
-        if self.mppi_temperature <= 0:
-            raise ConfigError(f"mppi_temperature must be > 0, got {self.mppi_temperature}")
-        if self.mppi_noise_std is not None and self.mppi_noise_std <= 0:
-            raise ConfigError(f"mppi_noise_std must be > 0 or null, got {self.mppi_noise_std}")
-        for key in ("cem_alpha", "mbpo_real_ratio", "icem_keep_elites", "icem_alpha"):
-            if getattr(self, key) is not None and not 0.0 <= getattr(self, key) <= 1.0:
-                raise ConfigError(f"{key} must be in [0, 1], got {getattr(self, key)}")
+        if self.mpc_strategy not in PLANNERS:
+            raise ConfigError(f"mpc_strategy must be one of {', '.join(repr(p) for p in PLANNERS)}, "
+                              f"got {self.mpc_strategy!r}")
+        for planner in PLANNERS.values():       # every planner's keys, whichever plans this run
+            try:
+                planner.check_config(self)
+            except ValueError as err:
+                raise ConfigError(str(err)) from None
+        if self.mbpo_real_ratio is not None and not 0.0 <= self.mbpo_real_ratio <= 1.0:
+            raise ConfigError(f"mbpo_real_ratio must be in [0, 1], got {self.mbpo_real_ratio}")
         if not 0.0 < self.sac_discount < 1.0:
             raise ConfigError(f"sac_discount must be in (0, 1), got {self.sac_discount}")
         if not 0.0 < self.sac_tau <= 1.0:
@@ -245,7 +229,18 @@ class ExperimentConfig:
         return self
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """Every key and value, the planners' keys after ``mpc_num_action_sequences`` (the order a
+        saved config.yaml lists them in)."""
+        values = dataclasses.asdict(self)
+        planner_keys = [f.name for f in fields(_PlannerKeys)]
+        out: dict[str, Any] = {}
+        for key, value in values.items():
+            if key in planner_keys:
+                continue
+            out[key] = value
+            if key == "mpc_num_action_sequences":
+                out.update((k, values[k]) for k in planner_keys)
+        return out
 
 
 FIELD_TYPES = {f.name: f.type for f in fields(ExperimentConfig)}

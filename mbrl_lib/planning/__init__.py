@@ -1,4 +1,5 @@
-"""Planning with a learned model: batched imagination, random shooting, CEM, iCEM, MPPI, the MPC policy.
+"""Planning with a learned model: batched imagination, random shooting, CEM, iCEM, MPPI (registered
+by name: :data:`PLANNERS`), the MPC policy.
 
 >>> from mbrl_lib.planning import CEM, MPCPolicy
 >>> planner = CEM(1000, 15, num_iters=4, num_elites=50, alpha=1.0,
@@ -19,12 +20,19 @@ from mbrl_lib.planning.imagination import (
 from mbrl_lib.planning.mpc import MPCPolicy
 from mbrl_lib.planning.mppi import MPPI
 from mbrl_lib.planning.noise import colored_noise
+from mbrl_lib.planning.registry import (
+    PLANNERS,
+    build_planner,
+    planner_config_fields,
+    register_planner,
+)
 from mbrl_lib.planning.shooting import RandomShooting
 
 __all__ = [
     "CEM",
     "CPU_CHUNK_SIZE",
     "ICEM",
+    "PLANNERS",
     "MPPI",
     "PROPAGATIONS",
     "ImaginedReturn",
@@ -32,6 +40,9 @@ __all__ = [
     "Objective",
     "Planner",
     "RandomShooting",
+    "build_planner",
     "colored_noise",
     "imagine_returns",
+    "planner_config_fields",
+    "register_planner",
 ]

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -80,6 +80,12 @@ def _as_bound(name: str, value: Any) -> Tensor:
 class Planner(ABC):
     """Base class: a sampling-based optimizer of action sequences within box bounds.
 
+    A subclass takes its own arguments and hands every argument below it does not use on
+    through ``**shared`` (it never restates them, nor their checks). To be built from an
+    experiment config it is registered by name (:func:`mbrl_lib.planning.registry.register_planner`)
+    and declares its config keys (:attr:`Settings`) and how they become its arguments
+    (:meth:`from_config`).
+
     Args:
         num_sequences: K, candidate sequences evaluated per episode (per iteration).
         horizon: H, actions per sequence.
@@ -91,6 +97,30 @@ class Planner(ABC):
             first ``start_obs``); same seed -> same actions. None: a random seed.
         generator: use this torch.Generator instead (must live on start_obs' device).
     """
+
+    name: ClassVar[str] = ""
+    """The config's ``mpc_strategy`` for this planner (set when it is registered)."""
+    Settings: ClassVar[type | None] = None
+    """A dataclass of the planner's own config keys, with their types, defaults and docs (its
+    section of :class:`~mbrl_lib.configs.ExperimentConfig`), or None where it has none."""
+
+    @classmethod
+    def from_config(cls, cfg: Any, **shared: Any) -> Planner:
+        """The planner for an experiment config ``cfg``: its own keys read from ``cfg``, the
+        shared arguments (``num_sequences``, ``horizon``, the bounds, ``warm_start``,
+        ``generator``) passed on as they are."""
+        return cls(**shared)
+
+    @classmethod
+    def check_config(cls, cfg: Any) -> None:
+        """Raise ValueError naming the key where ``cfg``'s values of this planner's keys cannot
+        work (before any work is done); nothing to check by default."""
+        return None
+
+    @abstractmethod
+    def evaluations_per_decision(self, warm: bool = True) -> int:
+        """Candidate sequences the objective scores per episode and planning decision (``warm``:
+        the decision has a previous one to start from)."""
 
     def __init__(
         self,

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -17,10 +19,36 @@ from mbrl_lib.planning.base import (
     _per_action_std,
     uniform_std,
 )
+from mbrl_lib.planning.registry import register_planner
 
-__all__ = ["CEM"]
+__all__ = ["CEM", "CEMSettings"]
 
 
+@dataclass
+class CEMSettings:
+    """CEM's keys in an experiment config (iCEM reads the first two as well)."""
+
+    cem_num_iters: int = 4
+    """CEM iterations M (refits of the sampling distribution)."""
+    cem_num_elites: int = 5
+    """CEM elites J: the best sequences the Gaussian is refit on."""
+    cem_alpha: float = 1.0
+    """CEM smoothing: new mean = alpha * elite mean + (1 - alpha) * old mean (same for std)."""
+
+    @staticmethod
+    def check(cfg: Any) -> None:
+        """The values of these keys that no CEM can use, named (ValueError)."""
+        for key in ("cem_num_iters", "cem_num_elites"):
+            if getattr(cfg, key) < 1:
+                raise ValueError(f"{key} must be >= 1, got {getattr(cfg, key)}")
+        if cfg.cem_num_elites > cfg.mpc_num_action_sequences:
+            raise ValueError(f"cem_num_elites ({cfg.cem_num_elites}) must not exceed mpc_num_action_sequences "
+                             f"({cfg.mpc_num_action_sequences})")
+        if not 0.0 <= cfg.cem_alpha <= 1.0:
+            raise ValueError(f"cem_alpha must be in [0, 1], got {cfg.cem_alpha}")
+
+
+@register_planner("cem")
 class CEM(Planner):
     """Iteratively refit a diagonal Gaussian over action sequences to the elite candidates.
 
@@ -59,6 +87,16 @@ class CEM(Planner):
     (P, J) their elite returns.
     """
 
+    Settings = CEMSettings
+
+    @classmethod
+    def from_config(cls, cfg: Any, **shared: Any) -> CEM:
+        return cls(num_iters=cfg.cem_num_iters, num_elites=cfg.cem_num_elites, alpha=cfg.cem_alpha, **shared)
+
+    @classmethod
+    def check_config(cls, cfg: Any) -> None:
+        CEMSettings.check(cfg)
+
     def __init__(
         self,
         num_sequences: int,
@@ -69,22 +107,10 @@ class CEM(Planner):
         act_low: Sequence[float] | np.ndarray | Tensor,
         act_high: Sequence[float] | np.ndarray | Tensor,
         *,
-        warm_start: bool = False,
         init_std: float | Sequence[float] | None = None,
-        objective: Objective | None = None,
-        seed: int | None = None,
-        generator: torch.Generator | None = None,
+        **shared: Any,
     ) -> None:
-        super().__init__(
-            num_sequences,
-            horizon,
-            act_low,
-            act_high,
-            warm_start=warm_start,
-            objective=objective,
-            seed=seed,
-            generator=generator,
-        )
+        super().__init__(num_sequences, horizon, act_low, act_high, **shared)
         self.num_iters = _check_int("num_iters", num_iters, 1)
         self.num_elites = _check_elites(num_elites, self.num_sequences)
         self.alpha = _check_float("alpha", alpha, 0.0, 1.0)

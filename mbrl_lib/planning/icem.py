@@ -25,6 +25,8 @@ the weight of the new elite statistics: ``mean <- alpha * elite_mean + (1 - alph
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -39,11 +41,40 @@ from mbrl_lib.planning.base import (
     _per_action_std,
     uniform_std,
 )
+from mbrl_lib.planning.cem import CEMSettings
 from mbrl_lib.planning.noise import colored_noise
+from mbrl_lib.planning.registry import register_planner
 
-__all__ = ["ICEM"]
+__all__ = ["ICEM", "ICEMSettings"]
 
 
+@dataclass
+class ICEMSettings(CEMSettings):
+    """iCEM's keys in an experiment config: CEM's iteration and elite counts, and its own."""
+
+    icem_noise_beta: float = 2.0
+    """iCEM: exponent of the colored noise along time (0 white; larger: smoother sequences)."""
+    icem_population_decay: float = 1.25
+    """iCEM: the population shrinks by this factor per iteration (>= 1)."""
+    icem_keep_elites: float = 0.3
+    """iCEM: fraction of the elites carried to the next iteration and (shifted) to the next step."""
+    icem_alpha: float = 0.9
+    """iCEM: weight of the new elite statistics in each refit (the paper's momentum 0.1)."""
+
+    @staticmethod
+    def check(cfg: Any) -> None:
+        """The values of these keys that no iCEM can use, named (ValueError)."""
+        CEMSettings.check(cfg)
+        if cfg.icem_noise_beta < 0:
+            raise ValueError(f"icem_noise_beta must be >= 0, got {cfg.icem_noise_beta}")
+        if cfg.icem_population_decay < 1:
+            raise ValueError(f"icem_population_decay must be >= 1, got {cfg.icem_population_decay}")
+        for key in ("icem_keep_elites", "icem_alpha"):
+            if not 0.0 <= getattr(cfg, key) <= 1.0:
+                raise ValueError(f"{key} must be in [0, 1], got {getattr(cfg, key)}")
+
+
+@register_planner("icem")
 class ICEM(Planner):
     """The improved cross-entropy method (see the module docstring for the five changes).
 
@@ -80,6 +111,18 @@ class ICEM(Planner):
         True
     """
 
+    Settings = ICEMSettings
+
+    @classmethod
+    def from_config(cls, cfg: Any, **shared: Any) -> ICEM:
+        return cls(num_iters=cfg.cem_num_iters, num_elites=cfg.cem_num_elites, alpha=cfg.icem_alpha,
+                   noise_beta=cfg.icem_noise_beta, population_decay=cfg.icem_population_decay,
+                   keep_elites=cfg.icem_keep_elites, **shared)
+
+    @classmethod
+    def check_config(cls, cfg: Any) -> None:
+        ICEMSettings.check(cfg)
+
     def __init__(
         self,
         num_sequences: int,
@@ -93,22 +136,11 @@ class ICEM(Planner):
         noise_beta: float = 2.0,
         population_decay: float = 1.25,
         keep_elites: float = 0.3,
-        warm_start: bool = True,
         init_std: float | Sequence[float] | None = None,
-        objective: Objective | None = None,
-        seed: int | None = None,
-        generator: torch.Generator | None = None,
+        **shared: Any,
     ) -> None:
-        super().__init__(
-            num_sequences,
-            horizon,
-            act_low,
-            act_high,
-            warm_start=warm_start,
-            objective=objective,
-            seed=seed,
-            generator=generator,
-        )
+        shared.setdefault("warm_start", True)     # iCEM keeps elites across decisions by design
+        super().__init__(num_sequences, horizon, act_low, act_high, **shared)
         self.num_iters = _check_int("num_iters", num_iters, 1)
         self.num_elites = _check_elites(num_elites, self.num_sequences)
         self.alpha = _check_float("alpha", alpha, 0.0, 1.0)

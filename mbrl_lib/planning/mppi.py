@@ -22,6 +22,8 @@ one step, its last action the box's middle; the first action of ``U`` is execute
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -36,10 +38,38 @@ from mbrl_lib.planning.base import (
     uniform_std,
 )
 from mbrl_lib.planning.noise import colored_noise
+from mbrl_lib.planning.registry import register_planner
 
-__all__ = ["MPPI"]
+__all__ = ["MPPI", "MPPISettings"]
 
 
+@dataclass
+class MPPISettings:
+    """MPPI's keys in an experiment config."""
+
+    mppi_temperature: float = 1.0
+    """MPPI: temperature lambda of the exponential weights, in units of imagined return (> 0)."""
+    mppi_noise_std: float | None = None
+    """MPPI: std of the perturbations (null: (high - low) / sqrt(12), the uniform std)."""
+    mppi_noise_beta: float = 0.0
+    """MPPI: exponent of the colored noise of the perturbations (0 white, as the paper)."""
+    mppi_num_iters: int = 1
+    """MPPI: updates of the plan per decision (warm start carries it between decisions)."""
+
+    @staticmethod
+    def check(cfg: Any) -> None:
+        """The values of these keys that no MPPI can use, named (ValueError)."""
+        if cfg.mppi_num_iters < 1:
+            raise ValueError(f"mppi_num_iters must be >= 1, got {cfg.mppi_num_iters}")
+        if cfg.mppi_noise_beta < 0:
+            raise ValueError(f"mppi_noise_beta must be >= 0, got {cfg.mppi_noise_beta}")
+        if cfg.mppi_temperature <= 0:
+            raise ValueError(f"mppi_temperature must be > 0, got {cfg.mppi_temperature}")
+        if cfg.mppi_noise_std is not None and cfg.mppi_noise_std <= 0:
+            raise ValueError(f"mppi_noise_std must be > 0 or null, got {cfg.mppi_noise_std}")
+
+
+@register_planner("mppi")
 class MPPI(Planner):
     """Exponentially weighted averaging of perturbed plans (eqs. (1)-(2) of the module docstring).
 
@@ -70,6 +100,17 @@ class MPPI(Planner):
         True
     """
 
+    Settings = MPPISettings
+
+    @classmethod
+    def from_config(cls, cfg: Any, **shared: Any) -> MPPI:
+        return cls(temperature=cfg.mppi_temperature, noise_std=cfg.mppi_noise_std,
+                   noise_beta=cfg.mppi_noise_beta, num_iters=cfg.mppi_num_iters, **shared)
+
+    @classmethod
+    def check_config(cls, cfg: Any) -> None:
+        MPPISettings.check(cfg)
+
     def __init__(
         self,
         num_sequences: int,
@@ -81,21 +122,10 @@ class MPPI(Planner):
         noise_std: float | Sequence[float] | None = None,
         noise_beta: float = 0.0,
         num_iters: int = 1,
-        warm_start: bool = True,
-        objective: Objective | None = None,
-        seed: int | None = None,
-        generator: torch.Generator | None = None,
+        **shared: Any,
     ) -> None:
-        super().__init__(
-            num_sequences,
-            horizon,
-            act_low,
-            act_high,
-            warm_start=warm_start,
-            objective=objective,
-            seed=seed,
-            generator=generator,
-        )
+        shared.setdefault("warm_start", True)     # MPPI refines one plan from decision to decision
+        super().__init__(num_sequences, horizon, act_low, act_high, **shared)
         self.temperature = _check_float("temperature", temperature, 0.0, low_open=True)
         self.num_iters = _check_int("num_iters", num_iters, 1)
         self.noise_beta = _check_float("noise_beta", noise_beta, 0.0)

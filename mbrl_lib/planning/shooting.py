@@ -2,17 +2,18 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from typing import Any
 
-import numpy as np
 import torch
 from torch import Tensor
 
 from mbrl_lib.planning.base import Objective, Planner
+from mbrl_lib.planning.registry import register_planner
 
 __all__ = ["RandomShooting"]
 
 
+@register_planner("random")
 class RandomShooting(Planner):
     """Sample K uniform action sequences, return the first action of the best one.
 
@@ -33,28 +34,8 @@ class RandomShooting(Planner):
     chosen sequences) hold the last call's results.
     """
 
-    def __init__(
-        self,
-        num_sequences: int,
-        horizon: int,
-        act_low: Sequence[float] | np.ndarray | Tensor,
-        act_high: Sequence[float] | np.ndarray | Tensor,
-        *,
-        warm_start: bool = False,
-        objective: Objective | None = None,
-        seed: int | None = None,
-        generator: torch.Generator | None = None,
-    ) -> None:
-        super().__init__(
-            num_sequences,
-            horizon,
-            act_low,
-            act_high,
-            warm_start=warm_start,
-            objective=objective,
-            seed=seed,
-            generator=generator,
-        )
+    def __init__(self, *args: Any, **shared: Any) -> None:
+        super().__init__(*args, **shared)
         self.last_returns: Tensor | None = None
         self.last_plan: Tensor | None = None
 
