@@ -19,17 +19,13 @@ from mbrl_lib.experiments.fingerprint import BehaviourCheck, behaviour_since, lo
 # compared: the task's own module and the shared code of its loop (edits that cannot reach a
 # result, such as comments and docstrings, are left out by git_provenance.changed_since). A file
 # moved since a run was made counts as added, so for runs older than a move this list misses it.
-_SHARED_CODE = ("mbrl_lib/envs/tasks.py", "mbrl_lib/envs/_common.py", "mbrl_lib/data", "mbrl_lib/models",
+_SHARED_CODE = ("mbrl_lib/envs/tasks.py", "mbrl_lib/envs/spec.py", "mbrl_lib/envs/_common.py", "mbrl_lib/data", "mbrl_lib/models",
                 "mbrl_lib/algorithms/base.py", "mbrl_lib/algorithms/episodes.py", "mbrl_lib/algorithms/seeding.py",
                 "mbrl_lib/algorithms/model_fit.py", "mbrl_lib/experiments/skeleton.py",
                 "mbrl_lib/configs/schema.py")
 _ALGORITHM_CODE = {"mpc": ("mbrl_lib/planning", "mbrl_lib/algorithms/mpc.py"),
                    "mbpo": ("mbrl_lib/agents", "mbrl_lib/algorithms/mbpo.py")}
-_TASK_CODE = {"mbrl_lib/Obstacles-v0": "mbrl_lib/envs/obstacles.py",
-              "mbrl_lib/Reacher7DOF-v0": "mbrl_lib/envs/reacher7dof.py",
-              "mbrl_lib/Reacher7DOFRandomTarget-v0": "mbrl_lib/envs/reacher7dof.py",
-              "mbrl_lib/HalfCheetah-v0": "mbrl_lib/envs/half_cheetah.py",
-              "mbrl_lib/HalfCheetah2017-v0": "mbrl_lib/envs/half_cheetah_2017.py"}
+
 
 
 def _config_files(name: str) -> tuple[str, ...]:
@@ -55,8 +51,11 @@ def code_paths(cfg: dict) -> tuple[str, ...]:
     """The repository paths whose changes can change the results of a run with config ``cfg``:
     its task's module, the shared code, its algorithm's, and the config files it was built from
     (a change to another experiment's YAML cannot change it)."""
-    task = _TASK_CODE.get(cfg.get("env_id", ""), "mbrl_lib/envs")
-    return (task, *_SHARED_CODE, *_ALGORITHM_CODE.get(cfg.get("algorithm", "mpc"), ()),
+    from mbrl_lib.envs import SPECS
+
+    spec = SPECS.get(cfg.get("env_id", ""))
+    task = spec.code if spec is not None and spec.code else ("mbrl_lib/envs",)
+    return (*task, *_SHARED_CODE, *_ALGORITHM_CODE.get(cfg.get("algorithm", "mpc"), ()),
             *_config_files(str(cfg.get("name", ""))))
 
 

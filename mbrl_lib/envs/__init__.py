@@ -31,12 +31,15 @@ from gymnasium.envs.registration import register, registry
 
 from mbrl_lib.envs._common import check_action, install_mujoco_warning_handler
 from mbrl_lib.envs.obstacles import GOAL, OBSTACLES, ObstaclesEnv, draw_obstacles, is_free
-from mbrl_lib.envs.tasks import TaskFunctions, get_task, known_env_ids
+from mbrl_lib.envs.spec import EnvSpec
+from mbrl_lib.envs.tasks import SPECS, TaskFunctions, get_task, known_env_ids
 
 __all__ = [
     "GOAL",
     "OBSTACLES",
     "ENV_IDS",
+    "EnvSpec",
+    "SPECS",
     "ObstaclesEnv",
     "TASK_REVISIONS",
     "task_revision",
@@ -48,34 +51,13 @@ __all__ = [
     "known_env_ids",
 ]
 
-#: our environment ids with their entry points and episode lengths
-_REGISTRATIONS: dict[str, tuple[str, int, dict]] = {
-    "mbrl_lib/Obstacles-v0": ("mbrl_lib.envs.obstacles:ObstaclesEnv", 100, {}),
-    "mbrl_lib/Reacher7DOF-v0": ("mbrl_lib.envs.reacher7dof:Reacher7DOFEnv", 200, {}),
-    "mbrl_lib/Reacher7DOFRandomTarget-v0": ("mbrl_lib.envs.reacher7dof:Reacher7DOFEnv", 200,
-                                            {"target": "random"}),
-    "mbrl_lib/HalfCheetah-v0": ("mbrl_lib.envs.half_cheetah:HalfCheetahEnv", 500, {}),
-    "mbrl_lib/HalfCheetah2017-v0": ("mbrl_lib.envs.half_cheetah_2017:HalfCheetah2017Env", 1000, {}),
-}
-ENV_IDS: tuple[str, ...] = tuple(_REGISTRATIONS)
+ENV_IDS: tuple[str, ...] = tuple(s.env_id for s in SPECS.values() if s.entry_point)
+"""Our own environments' ids (registered with gymnasium on import)."""
 
-TASK_REVISIONS: dict[str, int] = {
-    "mbrl_lib/Obstacles-v0": 2,
-    "mbrl_lib/Reacher7DOF-v0": 3,
-    "mbrl_lib/Reacher7DOFRandomTarget-v0": 3,
-    "mbrl_lib/HalfCheetah-v0": 1,
-}
-"""The definition of each of our tasks, counted up whenever a change makes old returns
-incomparable; run_info.json records it, and the report marks runs made on an older one.
-
-Revision 2 (both made faithful to the second assignment): Obstacles-v0 starts in the
-assignment's region x in [-0.99, 0.59], y in [0.26, 0.99] (revision 1: a corner of it,
-x in [-0.95, -0.5], y in [0.5, 0.95]); Reacher7DOF-v0 is the assignment's arm (pusher.xml's
-chain, frame skip 2, fixed target (0.1, 0.1, 0.1), zero start pose), where revision 1 was a
-model written for this library (frame skip 5, random target, noisy start).
-
-Revision 3: Reacher7DOF-v0 weighs what the assignment's arm weighs (every geom at MuJoCo's
-default density 1000, where revision 2 kept pusher.xml's 300: links and inertias 0.3x)."""
+TASK_REVISIONS: dict[str, int] = {s.env_id: s.revision for s in SPECS.values()}
+"""The definition of each task (:attr:`EnvSpec.revision`), counted up whenever a change makes
+old returns incomparable; run_info.json records it, and the report marks runs made on an
+older one. The module that defines a task's spec says what each of its revisions changed."""
 
 
 def task_revision(env_id: str) -> int:
@@ -84,9 +66,9 @@ def task_revision(env_id: str) -> int:
 
 
 def _register_all() -> None:
-    for env_id, (entry_point, max_steps, kwargs) in _REGISTRATIONS.items():
-        if env_id not in registry:  # re-import (e.g. importlib.reload) must not re-register
-            register(id=env_id, entry_point=entry_point, max_episode_steps=max_steps, kwargs=kwargs)
+    for s in SPECS.values():
+        if s.entry_point and s.env_id not in registry:  # re-import (importlib.reload) must not re-register
+            register(id=s.env_id, entry_point=s.entry_point, max_episode_steps=s.episode_length, kwargs=s.kwargs)
 
 
 def _default_headless_gl() -> None:

@@ -31,8 +31,10 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.mujoco import MujocoEnv
+from torch import Tensor
 
 from mbrl_lib.envs._common import check_action, preload_before_gl
+from mbrl_lib.envs.spec import EnvSpec
 
 __all__ = ["HalfCheetahEnv"]
 
@@ -113,3 +115,21 @@ class HalfCheetahEnv(MujocoEnv):
 
     def _get_reset_info(self) -> dict[str, Any]:
         return {"x_position": float(self.data.qpos[0])}
+
+
+# ----------------------------------------------------------------- the task, for planning
+
+
+def _cheetah_v0_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
+    """HalfCheetah-v0: ``qvel[0]`` (index 9) minus 10 for each of front thigh (index 6) > 0.2,
+    front shin (7) > 0, front foot (8) > 0, all from ``next_obs``. Exact."""
+    penalty = (
+        (next_obs[..., 6] > 0.2).to(next_obs.dtype)
+        + (next_obs[..., 7] > 0.0).to(next_obs.dtype)
+        + (next_obs[..., 8] > 0.0).to(next_obs.dtype)
+    )
+    return next_obs[..., 9] - 10.0 * penalty
+
+
+SPEC = EnvSpec("mbrl_lib/HalfCheetah-v0", _cheetah_v0_reward, (21,), 6, 500,
+               entry_point="mbrl_lib.envs.half_cheetah:HalfCheetahEnv", code=("mbrl_lib/envs/half_cheetah.py",))

@@ -40,8 +40,10 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.mujoco import MujocoEnv
+from torch import Tensor
 
 from mbrl_lib.envs._common import check_action, preload_before_gl
+from mbrl_lib.envs.spec import EnvSpec, ctrl_cost
 
 __all__ = ["CTRL_COST", "DT", "HalfCheetah2017Env", "LEG_LIMITS", "PENALTY", "RESET_NOISE"]
 
@@ -104,3 +106,28 @@ class HalfCheetah2017Env(MujocoEnv):
 
     def _get_reset_info(self) -> dict[str, Any]:
         return {"x_position": float(self.data.qpos[0])}
+
+
+# ----------------------------------------------------------------- the task, for planning
+
+
+def _cheetah_2017_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
+    """HalfCheetah2017-v0: ``(x' - x) / 0.01 - 0.1 ||a||^2``, x being the torso's x position
+    at index 17 (the root's x: see :mod:`mbrl_lib.envs.half_cheetah_2017`). Exact."""
+    return (next_obs[..., 17] - obs[..., 17]) / 0.01 - ctrl_cost(act, 0.1)
+
+
+def _cheetah_2017_planning_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
+    """HalfCheetah2017-v0, the first assignment's planner: minus its per-step cost
+    ``10 [s[5] >= 0.2] + 10 [s[6] >= 0] + 10 [s[7] >= 0] - (s'[17] - s[17]) / 0.01``, the
+    penalties read from the state BEFORE the step; no control term."""
+    penalty = (
+        (obs[..., 5] >= 0.2).to(obs.dtype) + (obs[..., 6] >= 0.0).to(obs.dtype) + (obs[..., 7] >= 0.0).to(obs.dtype)
+    )
+    return (next_obs[..., 17] - obs[..., 17]) / 0.01 - 10.0 * penalty
+
+
+SPEC = EnvSpec("mbrl_lib/HalfCheetah2017-v0", _cheetah_2017_reward, (20,), 6, 1000,
+               planning_reward=_cheetah_2017_planning_reward,
+               entry_point="mbrl_lib.envs.half_cheetah_2017:HalfCheetah2017Env",
+               code=("mbrl_lib/envs/half_cheetah_2017.py",))

@@ -35,9 +35,12 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch
 from gymnasium import spaces
+from torch import Tensor
 
 from mbrl_lib.envs._common import check_action
+from mbrl_lib.envs.spec import EnvSpec
 
 __all__ = [
     "BOUNDARY",
@@ -251,3 +254,32 @@ class ObstaclesEnv(gym.Env):
 
     def close(self) -> None:
         self._figure = None
+
+
+# ----------------------------------------------------------------- the task, for planning
+
+
+def _obstacles_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
+    """Obstacles-v0: ``-||next (x, y) - goal||``, goal read from ``next_obs[..., 2:4]``. Exact."""
+    return -torch.linalg.vector_norm(next_obs[..., 0:2] - next_obs[..., 2:4], dim=-1)
+
+
+def _obstacles_terminated(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
+    """Obstacles-v0: the new position is closer than 0.1 to the goal. Exact.
+
+    The assignment's reward function also marks states outside ``[-0.99, 0.99]^2`` as done,
+    but its planner ignores ``dones``, and the real point never gets there (such moves are
+    refused). Our planners stop counting rewards once an imagined episode terminates, so the
+    same rule here would make leaving the square in imagination look like an escape from the
+    negative rewards: it is left out on purpose.
+    """
+    return torch.linalg.vector_norm(next_obs[..., 0:2] - next_obs[..., 2:4], dim=-1) < 0.1
+
+
+SPEC = EnvSpec(
+    "mbrl_lib/Obstacles-v0", _obstacles_reward, (4,), 2, 100, terminated=_obstacles_terminated,
+    entry_point="mbrl_lib.envs.obstacles:ObstaclesEnv", code=("mbrl_lib/envs/obstacles.py",),
+    # revision 2: starts in the assignment's region x in [-0.99, 0.59], y in [0.26, 0.99]
+    # (revision 1: a corner of it, x in [-0.95, -0.5], y in [0.5, 0.95])
+    revision=2,
+)

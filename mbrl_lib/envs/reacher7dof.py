@@ -56,10 +56,13 @@ from typing import Any
 import gymnasium
 import mujoco
 import numpy as np
+import torch
 from gymnasium import spaces
 from gymnasium.envs.mujoco import MujocoEnv
+from torch import Tensor
 
 from mbrl_lib.envs._common import check_action, preload_before_gl
+from mbrl_lib.envs.spec import EnvSpec
 
 __all__ = ["FIXED_TARGET", "TARGET_HIGH", "TARGET_LOW", "Reacher7DOFEnv", "build_model"]
 
@@ -239,3 +242,24 @@ class Reacher7DOFEnv(MujocoEnv):
 
     def _get_reset_info(self) -> dict[str, Any]:
         return {"distance": self._distance()}
+
+
+# ----------------------------------------------------------------- the task, for planning
+
+
+def _reacher7dof_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
+    """Reacher7DOF-v0: ``-10 ||fingertip - target||`` from ``next_obs[..., 14:17]`` and
+    ``next_obs[..., 17:20]``. Exact."""
+    return -10.0 * torch.linalg.vector_norm(next_obs[..., 14:17] - next_obs[..., 17:20], dim=-1)
+
+
+# revision 2: the assignment's arm (pusher.xml's chain, frame skip 2, fixed target
+# (0.1, 0.1, 0.1), zero start pose), where revision 1 was a model written for this library
+# (frame skip 5, random target, noisy start); revision 3: it weighs what the assignment's arm
+# weighs (every geom at MuJoCo's default density 1000, where revision 2 kept pusher.xml's 300:
+# links and inertias 0.3x)
+SPECS = tuple(
+    EnvSpec(env_id, _reacher7dof_reward, (20,), 7, 200, entry_point="mbrl_lib.envs.reacher7dof:Reacher7DOFEnv",
+            kwargs=kwargs, revision=3, code=("mbrl_lib/envs/reacher7dof.py",))
+    for env_id, kwargs in (("mbrl_lib/Reacher7DOF-v0", {}), ("mbrl_lib/Reacher7DOFRandomTarget-v0", {"target": "random"}))
+)

@@ -9,7 +9,9 @@ They are what a model-based planner uses to score imagined transitions.
 For ``mbrl_lib``'s own environments the functions reproduce ``env.step`` exactly (up to float
 rounding). For gymnasium's v5 tasks the observation lacks the x position, so the forward
 velocity is estimated from the velocities in the observation; each function's docstring says
-what is exact and what is approximated, and ``TaskFunctions.reward_is_exact`` flags it.
+what is exact and what is approximated, and ``TaskFunctions.reward_is_exact`` flags it. The
+functions and everything else known of a task are its :class:`~mbrl_lib.envs.spec.EnvSpec`,
+defined beside the environment.
 """
 
 from __future__ import annotations
@@ -21,10 +23,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
-__all__ = ["TaskFunctions", "get_task", "known_env_ids"]
+from mbrl_lib.envs import gymnasium_tasks, half_cheetah, half_cheetah_2017, obstacles, reacher7dof
+from mbrl_lib.envs.spec import EnvSpec, RewardFn, TerminatedFn
 
-RewardFn = Callable[[Tensor, Tensor, Tensor], Tensor]
-TerminatedFn = Callable[[Tensor, Tensor, Tensor], Tensor]
+__all__ = ["SPECS", "TaskFunctions", "get_task", "known_env_ids"]
 
 
 @dataclass(frozen=True)
@@ -114,203 +116,16 @@ def _batched(
     return wrapped
 
 
-def _never(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
-    """Never terminated: a bool tensor of False, shape ``(*B,)``."""
-    return torch.zeros(next_obs.shape[:-1], dtype=torch.bool, device=next_obs.device)
+# ---------------------------------------------------------------------------- the specs
 
-
-def _ctrl_cost(act: Tensor, weight: float) -> Tensor:
-    return weight * act.square().sum(-1)
-
-
-# --------------------------------------------------------------------------- mbrl_lib tasks
-
-
-def _obstacles_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
-    """Obstacles-v0: ``-||next (x, y) - goal||``, goal read from ``next_obs[..., 2:4]``. Exact."""
-    return -torch.linalg.vector_norm(next_obs[..., 0:2] - next_obs[..., 2:4], dim=-1)
-
-
-def _obstacles_terminated(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
-    """Obstacles-v0: the new position is closer than 0.1 to the goal. Exact.
-
-    The assignment's reward function also marks states outside ``[-0.99, 0.99]^2`` as done,
-    but its planner ignores ``dones``, and the real point never gets there (such moves are
-    refused). Our planners stop counting rewards once an imagined episode terminates, so the
-    same rule here would make leaving the square in imagination look like an escape from the
-    negative rewards: it is left out on purpose.
-    """
-    return torch.linalg.vector_norm(next_obs[..., 0:2] - next_obs[..., 2:4], dim=-1) < 0.1
-
-
-def _reacher7dof_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
-    """Reacher7DOF-v0: ``-10 ||fingertip - target||`` from ``next_obs[..., 14:17]`` and
-    ``next_obs[..., 17:20]``. Exact."""
-    return -10.0 * torch.linalg.vector_norm(next_obs[..., 14:17] - next_obs[..., 17:20], dim=-1)
-
-
-def _cheetah_v0_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
-    """HalfCheetah-v0: ``qvel[0]`` (index 9) minus 10 for each of front thigh (index 6) > 0.2,
-    front shin (7) > 0, front foot (8) > 0, all from ``next_obs``. Exact."""
-    penalty = (
-        (next_obs[..., 6] > 0.2).to(next_obs.dtype)
-        + (next_obs[..., 7] > 0.0).to(next_obs.dtype)
-        + (next_obs[..., 8] > 0.0).to(next_obs.dtype)
-    )
-    return next_obs[..., 9] - 10.0 * penalty
-
-
-def _cheetah_2017_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
-    """HalfCheetah2017-v0: ``(x' - x) / 0.01 - 0.1 ||a||^2``, x being the torso's x position
-    at index 17 (the root's x: see :mod:`mbrl_lib.envs.half_cheetah_2017`). Exact."""
-    return (next_obs[..., 17] - obs[..., 17]) / 0.01 - _ctrl_cost(act, 0.1)
-
-
-def _cheetah_2017_planning_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
-    """HalfCheetah2017-v0, the first assignment's planner: minus its per-step cost
-    ``10 [s[5] >= 0.2] + 10 [s[6] >= 0] + 10 [s[7] >= 0] - (s'[17] - s[17]) / 0.01``, the
-    penalties read from the state BEFORE the step; no control term."""
-    penalty = (
-        (obs[..., 5] >= 0.2).to(obs.dtype) + (obs[..., 6] >= 0.0).to(obs.dtype) + (obs[..., 7] >= 0.0).to(obs.dtype)
-    )
-    return (next_obs[..., 17] - obs[..., 17]) / 0.01 - 10.0 * penalty
-
-
-# --------------------------------------------------------------------- gymnasium v5 tasks
-
-
-def _mean_velocity(obs: Tensor, next_obs: Tensor, index: int) -> Tensor:
-    """Trapezoid estimate of the mean x velocity over the step: ``(v_t + v_{t+1}) / 2``.
-
-    gymnasium rewards ``(x_{t+1} - x_t) / dt``, but x is not in the observation; the average of
-    the velocities at both ends of the step is a far better estimate of that finite difference
-    than ``v_{t+1}`` alone (measured correlation 0.96-0.9999 vs 0.93-0.99).
-    """
-    return 0.5 * (obs[..., index] + next_obs[..., index])
-
-
-def _cheetah_v5_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
-    """HalfCheetah-v5: ``x_velocity - 0.1 ||a||^2``.
-
-    Exact: the control cost. Approximate: ``x_velocity`` (a finite difference of the root x
-    position over dt = 0.05 s in gymnasium) is estimated as the mean of ``qvel[0]``
-    (observation index 8) before and after the step. Measured on random actions: correlation
-    with the true reward about 0.96, RMS error about 0.18.
-    """
-    return _mean_velocity(obs, next_obs, 8) - _ctrl_cost(act, 0.1)
-
-
-def _swimmer_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
-    """Swimmer-v5: ``x_velocity - 1e-4 ||a||^2``.
-
-    Exact: the control cost. Approximate: ``x_velocity`` from the mean of ``qvel[0]``
-    (observation index 3) before and after the step (correlation about 0.998 on random
-    actions).
-    """
-    return _mean_velocity(obs, next_obs, 3) - _ctrl_cost(act, 1e-4)
-
-
-def _hopper_healthy(next_obs: Tensor) -> Tensor:
-    # observation: qpos[1:] (z, angle, 3 joints) then clip(qvel, -10, 10) (6)
-    z, angle = next_obs[..., 0], next_obs[..., 1]
-    state_ok = (next_obs[..., 1:].abs() < 100.0).all(-1)
-    return state_ok & (z > 0.7) & (angle > -0.2) & (angle < 0.2)
-
-
-def _hopper_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
-    """Hopper-v5: ``x_velocity + 1 [healthy] - 1e-3 ||a||^2``.
-
-    Exact: the control cost and the healthy bonus (from the new state, see
-    ``terminated``). Approximate: ``x_velocity`` from the mean of ``qvel[0]`` (observation
-    index 5) before and after the step; the observation's velocities are clipped to [-10, 10]
-    (correlation about 0.9999 on random actions).
-    """
-    healthy = _hopper_healthy(next_obs).to(next_obs.dtype)
-    return _mean_velocity(obs, next_obs, 5) + healthy - _ctrl_cost(act, 1e-3)
-
-
-def _hopper_terminated(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
-    """Hopper-v5: not healthy, i.e. not (z > 0.7, |angle| < 0.2, |qpos[2:], qvel| < 100).
-
-    Exact from the observation except for the ``|qvel| < 100`` check: the observation clips
-    velocities to [-10, 10], so a velocity above 100 (a simulation blowing up) is missed.
-    """
-    return ~_hopper_healthy(next_obs)
-
-
-def _ant_healthy(next_obs: Tensor) -> Tensor:
-    # observation: qpos[2:] (13, z first), qvel (14), clipped cfrc_ext[1:] (78, optional)
-    z = next_obs[..., 0]
-    finite = torch.isfinite(next_obs[..., :27]).all(-1)
-    return finite & (z >= 0.2) & (z <= 1.0)
-
-
-def _ant_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
-    """Ant-v5: ``x_velocity + 1 [healthy] - 0.5 ||a||^2 - 5e-4 ||clip(cfrc_ext, -1, 1)||^2``.
-
-    Exact: control cost, healthy bonus (z in [0.2, 1], state finite) and the contact cost,
-    which is read from the clipped external forces in ``next_obs[..., 27:105]`` (the world
-    body's entry, left out of the observation, is zero). With a 27-dim observation
-    (``include_cfrc_ext_in_observation=False``) the contact cost is left out.
-    Approximate: ``x_velocity`` (finite difference of the torso's x) from the mean of the
-    free joint's x velocity (observation index 13) before and after the step (correlation
-    about 0.99 on random actions).
-    """
-    reward = _mean_velocity(obs, next_obs, 13) + _ant_healthy(next_obs).to(next_obs.dtype)
-    reward = reward - _ctrl_cost(act, 0.5)
-    if next_obs.shape[-1] == 105:
-        reward = reward - 5e-4 * next_obs[..., 27:105].square().sum(-1)
-    return reward
-
-
-def _ant_terminated(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
-    """Ant-v5: not healthy (torso z outside [0.2, 1.0] or a non-finite state). Exact."""
-    return ~_ant_healthy(next_obs)
-
-
-def _reacher_v5_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
-    """Reacher-v5: ``-||fingertip - target|| - ||a||^2``. Exact: the observation holds the
-    fingertip-target vector's x, y (indices 8:10), and both bodies sit at the same height."""
-    return -torch.linalg.vector_norm(next_obs[..., 8:10], dim=-1) - _ctrl_cost(act, 1.0)
-
-
-def _pusher_reward(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
-    """Pusher-v5: ``-||object - goal|| - 0.5 ||object - tip|| - 0.1 ||a||^2``. Exact: tip,
-    object and goal positions are ``next_obs[..., 14:17]``, ``[17:20]``, ``[20:23]``."""
-    tip, obj, goal = next_obs[..., 14:17], next_obs[..., 17:20], next_obs[..., 20:23]
-    return (
-        -torch.linalg.vector_norm(obj - goal, dim=-1)
-        - 0.5 * torch.linalg.vector_norm(obj - tip, dim=-1)
-        - _ctrl_cost(act, 0.1)
-    )
-
-
-# ---------------------------------------------------------------------------- registry
-
-# env_id: (reward, terminated, obs_dims accepted (first is the default), act_dim, act bound,
-#          episode_length, exact)
-_SPECS: dict[str, tuple[RewardFn, TerminatedFn, tuple[int, ...], int, float, int, bool]] = {
-    "mbrl_lib/Obstacles-v0": (_obstacles_reward, _obstacles_terminated, (4,), 2, 1.0, 100, True),
-    "mbrl_lib/Reacher7DOF-v0": (_reacher7dof_reward, _never, (20,), 7, 1.0, 200, True),
-    "mbrl_lib/Reacher7DOFRandomTarget-v0": (_reacher7dof_reward, _never, (20,), 7, 1.0, 200, True),
-    "mbrl_lib/HalfCheetah-v0": (_cheetah_v0_reward, _never, (21,), 6, 1.0, 500, True),
-    "mbrl_lib/HalfCheetah2017-v0": (_cheetah_2017_reward, _never, (20,), 6, 1.0, 1000, True),
-    "HalfCheetah-v5": (_cheetah_v5_reward, _never, (17,), 6, 1.0, 1000, False),
-    "Hopper-v5": (_hopper_reward, _hopper_terminated, (11,), 3, 1.0, 1000, False),
-    "Swimmer-v5": (_swimmer_reward, _never, (8,), 2, 1.0, 1000, False),
-    "Ant-v5": (_ant_reward, _ant_terminated, (105, 27), 8, 1.0, 1000, False),
-    "Reacher-v5": (_reacher_v5_reward, _never, (10,), 2, 1.0, 50, True),
-    "Pusher-v5": (_pusher_reward, _never, (23,), 7, 2.0, 100, True),
-}
-
-
-_PLANNING_REWARDS: dict[str, RewardFn] = {"mbrl_lib/HalfCheetah2017-v0": _cheetah_2017_planning_reward}
-"""Tasks whose controller maximizes something else than the reward (TaskFunctions.planning_reward)."""
+SPECS: dict[str, EnvSpec] = {s.env_id: s for s in (
+    obstacles.SPEC, *reacher7dof.SPECS, half_cheetah.SPEC, half_cheetah_2017.SPEC, *gymnasium_tasks.SPECS)}
+"""Every task by id, ours first: read off the specs the environment modules define."""
 
 
 def known_env_ids() -> list[str]:
     """The env ids :func:`get_task` knows, ours first."""
-    return list(_SPECS)
+    return list(SPECS)
 
 
 def get_task(env_id: str) -> TaskFunctions:
@@ -323,19 +138,19 @@ def get_task(env_id: str) -> TaskFunctions:
     Raises:
         ValueError: unknown id (the message lists the known ones).
     """
-    if env_id not in _SPECS:
+    if env_id not in SPECS:
         raise ValueError(f"unknown env_id {env_id!r}; get_task knows: {', '.join(known_env_ids())}")
-    reward, terminated, obs_dims, act_dim, bound, length, exact = _SPECS[env_id]
-    planning = _PLANNING_REWARDS.get(env_id)
+    s = SPECS[env_id]
     return TaskFunctions(
-        reward=_batched(reward, obs_dims, act_dim, is_bool=False),
-        terminated=_batched(terminated, obs_dims, act_dim, is_bool=True),
-        obs_dim=obs_dims[0],
-        act_dim=act_dim,
-        act_low=[-bound] * act_dim,
-        act_high=[bound] * act_dim,
-        episode_length=length,
+        reward=_batched(s.reward, s.obs_dims, s.act_dim, is_bool=False),
+        terminated=_batched(s.terminated, s.obs_dims, s.act_dim, is_bool=True),
+        obs_dim=s.obs_dims[0],
+        act_dim=s.act_dim,
+        act_low=[-s.act_bound] * s.act_dim,
+        act_high=[s.act_bound] * s.act_dim,
+        episode_length=s.episode_length,
         env_id=env_id,
-        reward_is_exact=exact,
-        planning_reward=None if planning is None else _batched(planning, obs_dims, act_dim, is_bool=False),
+        reward_is_exact=s.reward_is_exact,
+        planning_reward=(None if s.planning_reward is None
+                         else _batched(s.planning_reward, s.obs_dims, s.act_dim, is_bool=False)),
     )

@@ -1,4 +1,5 @@
-"""Planners by name: every config strategy builds its planner from its own keys, through one lookup."""
+"""Registries read off one description per thing: planners by name (each built from its own config
+keys through one lookup), and the tasks' tables from their specs."""
 
 from __future__ import annotations
 
@@ -81,3 +82,21 @@ def test_a_planner_registered_by_name_is_planned_with_from_a_config():
         del PLANNERS["every_other"]
     with pytest.raises(ValueError, match="registered already"):
         register_planner("cem")(EveryOther)
+
+
+def test_every_table_of_the_tasks_is_read_off_their_specs():
+    import gymnasium as gym
+
+    from mbrl_lib.campaign.provenance import code_paths
+    from mbrl_lib.envs import ENV_IDS, SPECS, TASK_REVISIONS, get_task
+    from mbrl_lib.experiments.git_provenance import _ROOT
+
+    for env_id, spec in SPECS.items():
+        task = get_task(env_id)
+        assert (task.obs_dim, task.act_dim, task.episode_length) == (spec.obs_dims[0], spec.act_dim,
+                                                                     spec.episode_length)
+        assert TASK_REVISIONS[env_id] == spec.revision
+        assert spec.code and all((_ROOT / path).exists() for path in spec.code)
+        assert code_paths({"env_id": env_id})[: len(spec.code)] == spec.code
+        if spec.entry_point:
+            assert env_id in ENV_IDS and gym.spec(env_id).max_episode_steps == spec.episode_length
