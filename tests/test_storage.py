@@ -7,9 +7,9 @@ import pytest
 import torch
 
 import mbrl_lib  # noqa: F401 -- registers the tasks
-from mbrl_lib.agents.mbpo import ModelReplayBuffer
 from mbrl_lib.data import (
     FIELDS,
+    ModelReplayBuffer,
     RandomPolicy,
     ReplayBuffer,
     collect_episodes,

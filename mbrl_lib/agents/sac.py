@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
@@ -43,6 +43,8 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
+
+from mbrl_lib.data.batch import FIELDS, Batch
 
 __all__ = ["SACConfig", "QEnsemble", "TanhGaussianActor", "SACAgent", "squashed_log_prob"]
 
@@ -381,14 +383,9 @@ class SACAgent:
         return self.act(obs)
 
     # ------------------------------------------------------------------ learning
-    def _unpack(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
-        missing = [k for k in ("obs", "act", "rew", "next_obs", "terminated") if k not in batch]
-        if missing:
-            raise ValueError(f"SACAgent: batch is missing {missing}; needs obs, act, rew, next_obs, terminated")
-        obs, act, rew, next_obs, term = (
-            torch.as_tensor(batch[k], device=self.device)
-            for k in ("obs", "act", "rew", "next_obs", "terminated")
-        )
+    def _unpack(self, batch: Mapping[str, Any]) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+        batch = Batch.of(batch, "SACAgent: batch")
+        obs, act, rew, next_obs, term = (torch.as_tensor(batch[k], device=self.device) for k in FIELDS)
         n = obs.shape[0]
         if obs.shape != (n, self.obs_dim) or next_obs.shape != (n, self.obs_dim):
             raise ValueError(
@@ -430,12 +427,13 @@ class SACAgent:
         next_act, next_logp = self.actor.sample(next_obs, self.generator)
         return self._target(rew, term, next_obs, next_act, next_logp)
 
-    def update(self, batch: dict[str, Tensor]) -> dict[str, float]:
+    def update(self, batch: Batch | Mapping[str, Any]) -> dict[str, float]:
         """One SAC gradient step on a batch: critics, then (every ``actor_update_every``) actor and alpha.
 
         Args:
-            batch: tensors (or arrays) obs (B, obs_dim), act (B, act_dim) in environment scale,
-                rew (B,), next_obs (B, obs_dim), terminated (B,) bool or float.
+            batch: a :class:`~mbrl_lib.data.Batch` (or a mapping with its fields) of tensors or
+                arrays: obs (B, obs_dim), act (B, act_dim) in environment scale, rew (B,),
+                next_obs (B, obs_dim), terminated (B,) bool or float.
 
         Returns:
             floats ``critic_loss`` (the soft Bellman residual summed over the N critics),

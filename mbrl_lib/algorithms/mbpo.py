@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from mbrl_lib.agents.mbpo import ModelReplayBuffer, branch_rollouts, mixed_batch
+from mbrl_lib.agents.mbpo import branch_rollouts, mixed_batch
 from mbrl_lib.agents.sac import SACAgent, SACConfig
 from mbrl_lib.algorithms.base import Algorithm, CheckpointView
 from mbrl_lib.algorithms.episodes import evaluate, make_env, metrics_row
@@ -38,7 +38,7 @@ from mbrl_lib.algorithms.model_fit import build_model, fit_dynamics
 from mbrl_lib.algorithms.seeding import stream_seed, torch_generator
 from mbrl_lib.clock import Stopwatch
 from mbrl_lib.configs import ExperimentConfig
-from mbrl_lib.data import RandomPolicy, ReplayBuffer, collect_episodes
+from mbrl_lib.data import ModelReplayBuffer, RandomPolicy, ReplayBuffer, collect_episodes
 from mbrl_lib.envs import get_task
 from mbrl_lib.errors import NumericalError
 

@@ -1,4 +1,4 @@
-"""A numpy ring buffer of transitions (s, a, r, s', terminated).
+"""The replay buffer of real transitions (s, a, r, s', terminated): a numpy ring.
 
 The buffer is the data set D of Algorithm 1: every transition the agent has seen,
 oldest overwritten first once ``capacity`` is reached.
@@ -6,13 +6,14 @@ oldest overwritten first once ``capacity`` is reached.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from mbrl_lib.data import storage
-
-FIELDS = storage.FIELDS
+from mbrl_lib.data.batch import FIELDS, Batch
 
 
 class ReplayBuffer:
@@ -82,6 +83,12 @@ class ReplayBuffer:
         self._next = int((self._next + n) % self.capacity)
         self._size = min(self._size + n, self.capacity)
 
+    def add(self, batch: Mapping[str, Any]) -> None:
+        """Append N transitions: a :class:`~mbrl_lib.data.batch.Batch` or a mapping with the
+        five fields (the interface every buffer offers)."""
+        batch = Batch.of(batch, "ReplayBuffer.add")
+        self.add_batch(*(batch[f] for f in FIELDS))
+
     def add_trajectory(self, trajectory: dict) -> None:
         """Append one trajectory: a dict with the five fields, each of length T."""
         missing = [f for f in FIELDS if f not in trajectory]
@@ -95,12 +102,12 @@ class ReplayBuffer:
             return np.arange(self._size)
         return (self._next + np.arange(self.capacity)) % self.capacity
 
-    def all(self) -> dict[str, np.ndarray]:
-        """Copies of the stored transitions, oldest first (dict keyed by field)."""
+    def all(self) -> Batch:
+        """Copies of the stored transitions, oldest first."""
         order = self._order()
-        return {f: getattr(self, f)[order] for f in FIELDS}
+        return Batch(*(getattr(self, f)[order] for f in FIELDS))
 
-    def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
         """``batch_size`` transitions drawn uniformly with replacement."""
         if self._size == 0:
             raise ValueError("ReplayBuffer.sample: the buffer is empty; add transitions first")
@@ -109,12 +116,12 @@ class ReplayBuffer:
         idx = rng.integers(0, self._size, size=batch_size)
         if self._size == self.capacity:
             idx = (self._next + idx) % self.capacity
-        return {f: getattr(self, f)[idx] for f in FIELDS}
+        return Batch(*(getattr(self, f)[idx] for f in FIELDS))
 
     def save(self, path: str | Path) -> None:
         """Write the stored transitions (oldest first) to an ``.npz`` file, each state once
         (:mod:`mbrl_lib.data.storage`: about half the bytes of storing ``next_obs`` too)."""
-        storage.write(path, self.all(), meta=np.array([self.obs_dim, self.act_dim, self.capacity]))
+        storage.write(path, dict(self.all()), meta=np.array([self.obs_dim, self.act_dim, self.capacity]))
 
     @classmethod
     def load(cls, path: str | Path) -> ReplayBuffer:
