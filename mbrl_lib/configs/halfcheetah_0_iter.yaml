@@ -6,5 +6,5 @@ num_layers: 1
 hidden_size: 32
 num_iters: 1
 initial_batch_size: 20000
-num_agent_train_steps_per_iter: 500
+num_agent_train_steps_per_iter: 500   # gradient steps of the DYNAMICS MODEL per iteration (the assignment's name says agent)
 num_eval_trajectories: 0

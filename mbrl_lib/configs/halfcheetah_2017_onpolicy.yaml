@@ -19,7 +19,7 @@ ensemble_size: 1
 num_layers: 2
 hidden_size: 500
 activation: relu
-learning_rate: 0.001
+learning_rate: 0.001   # Adam step size of the dynamics model
 train_batch_size: 512
 model_train_epochs: 60
 mpc_strategy: random

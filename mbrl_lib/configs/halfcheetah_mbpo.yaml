@@ -4,7 +4,7 @@ base: sac_halfcheetah_clipq
 name: halfcheetah_mbpo
 num_layers: 2
 hidden_size: 250
-num_agent_train_steps_per_iter: 1500
+num_agent_train_steps_per_iter: 1500   # gradient steps of the DYNAMICS MODEL per iteration (the assignment's name says agent)
 mbpo_rollout_length: 10
 # the reference's rollouts: the ensemble's mean, one rollout before every SAC update
 mbpo_rollout_member: mean

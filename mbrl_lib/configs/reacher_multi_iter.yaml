@@ -6,7 +6,7 @@ hidden_size: 250
 num_iters: 15
 initial_batch_size: 5000
 batch_size: 5000
-num_agent_train_steps_per_iter: 1000
+num_agent_train_steps_per_iter: 1000   # gradient steps of the DYNAMICS MODEL per iteration (the assignment's name says agent)
 num_eval_trajectories: 10
 mpc_horizon: 10
 mpc_strategy: random

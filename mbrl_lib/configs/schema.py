@@ -87,11 +87,12 @@ class ExperimentConfig(_PlannerKeys):
     """``deterministic``: MSE on normalized state changes (the assignments); ``gaussian``: mean and
     bounded log-variance trained by negative log-likelihood (PETS)."""
     learning_rate: float = 1e-3
-    """Adam step size of the dynamics model."""
+    """Adam step size of the dynamics model (the assignment's name; SAC's is ``sac_learning_rate``)."""
     train_batch_size: int = 512
     """Transitions per member per gradient step."""
     num_agent_train_steps_per_iter: int = 1000
-    """Gradient steps on the dynamics model per iteration (warm-started across iterations)."""
+    """Gradient steps on the dynamics model per iteration (warm-started across iterations). The
+    assignment's name says "agent"; here it trains the model, never SAC (``sac_updates_per_iter``)."""
     model_train_epochs: int | None = None
     """Train the dynamics model for this many passes over the whole buffer per iteration (each a
     fresh shuffle in batches of ``train_batch_size``, the last one smaller), as the first
