@@ -156,6 +156,6 @@ def test_each_chapter_states_its_run_time_computed_not_typed(nb):
     code = [c for c in all_cells if c["cell_type"] == "code"]
     assert "CHAPTER_START = time.perf_counter()" in source(code[0]), f"{nb.name}: the set-up cell starts the clock"
     last = code[-1]
-    assert last is all_cells[-1] and 'glue("chapter_run_time"' in source(last) and "CHAPTER_START" in source(last)
+    assert last is all_cells[-1] and re.search(r'glue(_text)?\("chapter_run_time"', source(last)) and "CHAPTER_START" in source(last)
     assert {"remove-cell", "nbval-ignore-output"} <= set(last["metadata"].get("tags", []))
     assert not any(re.search(r"chapter (executed in|run time)", source(c)) for c in code[:-1])

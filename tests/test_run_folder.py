@@ -341,7 +341,7 @@ def test_experiment_one_is_its_own_row_also_while_its_run_goes_on(tmp_path, monk
     rows = run_experiment(cfg, out, hours=1.0)
     assert len(rows) == 1
     row = next(line for line in write_report(tmp_path).splitlines() if "iteration 0" in line)
-    assert row.startswith("| halfcheetah_multi_iter, iteration 0 (random data only")
+    assert row.startswith("| halfcheetah_multi_iter, iteration 0 (random data only)")
     assert f"{rows[0]['eval_return']:.1f}" in row and "(no target)" in row
 
 

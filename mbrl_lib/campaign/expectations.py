@@ -47,4 +47,12 @@ def expectation_for(experiment: str, cfg: dict) -> Expectation | None:
     return EXPECTED.get(experiment)
 
 
-__all__ = ["EXPECTED", "Expectation", "expectation_for"]
+ASKED_WITHOUT_A_NUMBER = {
+    "halfcheetah_2017_random": "report the returns (no number given)",
+    "halfcheetah_2017_onpolicy": "graph the average return per iteration (no number given)",
+}
+"""What the first assignment asks of its two experiments, which name no number to reach (their
+verdict is "(no target)")."""
+
+
+__all__ = ["ASKED_WITHOUT_A_NUMBER", "EXPECTED", "Expectation", "expectation_for"]

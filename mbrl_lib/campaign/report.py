@@ -13,6 +13,7 @@ from pathlib import Path
 
 import yaml
 
+from mbrl_lib.campaign.expectations import ASKED_WITHOUT_A_NUMBER
 from mbrl_lib.campaign.provenance import provenance_table
 from mbrl_lib.campaign.summaries import (
     iteration_statistics,
@@ -53,17 +54,18 @@ def unfinished_table(results: str | Path = "results") -> str:
 
 
 def _experiment_one_row(results: str | Path) -> str | None:
-    """The first assignment's experiment 1 (a model of random data alone, with MPC, on the
-    cheetah) is iteration 0 of halfcheetah_multi_iter: its own row, from every run that has
-    finished that iteration (a run still going on has its iteration 0 complete too)."""
+    """Iteration 0 of halfcheetah_multi_iter (MPC with a model of random data alone, the second
+    assignment's cheetah) in a row of its own, from every run that has finished that iteration
+    (a run still going on has its iteration 0 complete too); the first assignment's own version
+    of it is halfcheetah_2017_random."""
     runs = [p.parent for p in sorted(Path(results).glob("halfcheetah_multi_iter/seed*/metrics.csv"))
             if read_metrics(p)]
     if not runs:
         return None
     firsts = [read_metrics(r / "metrics.csv")[0] for r in runs]
     seeds = [int(yaml.safe_load((r / "config.yaml").read_text())["seed"]) for r in runs]
-    return (f"| halfcheetah_multi_iter, iteration 0 (random data only; first assignment, experiment 1) | "
-            f"report it (no number given) | {mean_spread([f['eval_return'] for f in firsts])} | | "
+    return (f"| halfcheetah_multi_iter, iteration 0 (random data only) | "
+            f" | {mean_spread([f['eval_return'] for f in firsts])} | | "
             f"{', '.join(map(str, seeds))} | {int(firsts[0]['env_steps'])} | | (no target) |")
 
 
@@ -82,7 +84,7 @@ def write_report(results: str | Path = "results", details: bool = False) -> str:
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for s in summaries:
-        expected = s.expectation.text if s.expectation else ""
+        expected = s.expectation.text if s.expectation else ASKED_WITHOUT_A_NUMBER.get(s.experiment, "")
         final = mean_spread(s.final)
         model_only = all(math.isnan(v) for v in s.final) and s.loss_at_500
         if model_only or (s.expectation and s.expectation.metric == "loss_at_500"):
@@ -127,11 +129,11 @@ def write_report(results: str | Path = "results", details: bool = False) -> str:
         unfinished = unfinished_table(results)
         lines += ["", "## Unfinished runs", "", unfinished or "None."]
         lines += ["", "## Provenance", "", provenance_table(results)]
-        lines += ["", "## Evaluation returns per iteration (MPC runs)"]
-        statistics = {}  # MPC run -> its per-iteration evaluation statistics
+        lines += ["", "## Returns per iteration (MPC runs)"]
+        statistics = {}  # MPC run -> its per-iteration statistics of the returns it reports
         for run in run_dirs(results):
             cfg = yaml.safe_load((run / "config.yaml").read_text())
-            if cfg.get("algorithm", "mpc") == "mpc" and cfg.get("num_eval_trajectories"):
+            if cfg.get("algorithm", "mpc") == "mpc" and (cfg.get("num_eval_trajectories") or int(cfg.get("num_iters", 1)) > 1):
                 statistics[run] = iteration_statistics(run)
         # Which runs predate the min/max columns of metrics.csv: named, so that an n/a is not
         # read as a failed evaluation.
@@ -139,7 +141,9 @@ def write_report(results: str | Path = "results", details: bool = False) -> str:
                             if any(math.isnan(r["min"]) for r in rows)]
         lines += ["", "Per iteration, the average, standard deviation, minimum and maximum of the returns "
                   "of the evaluation episodes (metrics.csv: eval_return, eval_return_std, "
-                  "eval_return_min, eval_return_max)."]
+                  "eval_return_min, eval_return_max); for runs without evaluation episodes (the first "
+                  "assignment's), of the paths the iteration collected (train_return and its _std, _min, "
+                  "_max), as the first assignment's log prints them."]
         if without_extremes:
             lines[-1] += (" *n/a*: the run was made before metrics.csv recorded the minimum and maximum "
                           f"({', '.join(without_extremes)}); making it again fills them in.")

@@ -408,14 +408,18 @@ def _planning_dtypes(run: Path, run_cfg: dict) -> set[str]:
 
 
 def iteration_statistics(run: str | Path) -> list[dict[str, float]]:
-    """Per iteration of an MPC run: the average, standard deviation, minimum and maximum of its
-    evaluation returns (what the first assignment's log prints); NaN where a run predates the
-    min/max columns."""
-    rows = read_metrics(Path(run) / "metrics.csv")
+    """Per iteration of an MPC run: the average, standard deviation, minimum and maximum of the
+    returns it reports (what the first assignment's log prints): those of its evaluation
+    episodes, or, for a run without them (the first assignment's), those of the paths it
+    collected (:func:`run_returns`); NaN where a run predates the std/min/max columns."""
+    run = Path(run)
+    rows = read_metrics(run / "metrics.csv")
+    cfg = yaml.safe_load((run / "config.yaml").read_text()) if (run / "config.yaml").exists() else {}
+    prefix = "eval_return" if int(cfg.get("num_eval_trajectories", 1) or 0) > 0 else "train_return"
     nan = float("nan")
-    return [{"iteration": int(r["iteration"]), "env_steps": int(r["env_steps"]), "average": r["eval_return"],
-             "std": r.get("eval_return_std", nan), "min": r.get("eval_return_min", nan),
-             "max": r.get("eval_return_max", nan)} for r in rows]
+    return [{"iteration": int(r["iteration"]), "env_steps": int(r["env_steps"]), "average": r.get(prefix, nan),
+             "std": r.get(f"{prefix}_std", nan), "min": r.get(f"{prefix}_min", nan),
+             "max": r.get(f"{prefix}_max", nan)} for r in rows]
 
 
 def machine_name(segment: dict) -> str:
