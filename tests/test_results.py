@@ -10,7 +10,7 @@ import yaml
 
 from mbrl_lib.campaign.report import write_report
 from mbrl_lib.campaign.reproduce import BEYOND_ASSIGNMENTS, EXPERIMENTS
-from mbrl_lib.campaign.summaries import describe, run_dirs, summarize, unfinished_runs
+from mbrl_lib.campaign.summaries import run_dirs, summarize, unfinished_runs
 from mbrl_lib.configs import make_config
 from mbrl_lib.data import storage
 from mbrl_lib.experiments.run_folder import (
@@ -119,24 +119,21 @@ def test_report_regenerates():
             assert f"| {s.label} |" in text
 
 
-def test_every_experiment_gets_a_paragraph_from_its_data():
-    paragraphs = describe(RESULTS)
-    for s in summarize(RESULTS):
-        text = paragraphs[s.experiment]
-        if s.previous_task:
-            assert "previous definition of the task" in text
-        elif s.expectation and not s.expectation.caveat:
-            assert f"**{s.verdict}**" in text
-        if s.final and not any(v != v for v in s.final) and len(s.final) == 1:
-            assert f"{s.final[0]:.1f}" in text
-        # iteration 0 is named by what it is: a model of random data for MPC, SAC's first round
-        # of updates for MBPO and SAC (whose iteration 0 is no model trained on random data)
-        if "at iteration 0" in text:
-            algorithm = yaml.safe_load((RESULTS / s.experiment / f"seed{s.seeds[0]}" / "config.yaml")
-                                       .read_text()).get("algorithm")
-            assert ("(trained on the random data only)" in text) == (algorithm == "mpc"), s.experiment
-            assert ("SAC after its first round of updates" in text) == (algorithm == "mbpo"), s.experiment
+def test_every_curve_is_summarized_from_its_data():
+    from mbrl_lib.campaign.summaries import curve_summaries
 
+    rows = {c.experiment: c for c in curve_summaries(RESULTS)}
+    for s in summarize(RESULTS):
+        if s.experiment not in rows:
+            continue
+        c = rows[s.experiment]
+        assert c.verdict == s.verdict and c.seeds == tuple(s.seeds)
+        assert abs(c.final - float(np.mean(s.final))) < 1e-6            # the mean curve ends at the final mean
+        assert abs(c.change - (c.final - c.start)) < 1e-6 and c.best >= max(c.start, c.final)
+        algorithm = yaml.safe_load((RESULTS / s.experiment / f"seed{s.seeds[0]}" / "config.yaml").read_text()).get(
+            "algorithm", "mpc")
+        assert c.first_iteration.startswith("SAC" if algorithm == "mbpo" else "MPC"), s.experiment
+    assert "halfcheetah_multi_iter" in rows and "halfcheetah_0_iter" not in rows   # model-only runs have no curve
 
 def test_final_evaluations_and_standard_errors_read_the_run_files(tmp_path):
     from mbrl_lib.campaign.summaries import eval_standard_errors, final_evaluations

@@ -312,13 +312,11 @@ def _curve(runs: list[Path]) -> tuple[np.ndarray, np.ndarray]:
     return ret, std
 
 
-def _change_in_errors(runs: list[Path]) -> str:
-    """How the change from iteration 0 to the last compares with its noise, as a clause.
-
-    Several seeds: the change of each seed, and the standard error of their mean (sample sd /
-    sqrt(seeds)). One seed: the change in standard errors of the difference of its first and
-    last evaluation means (episodes independent). Empty when neither can be told.
-    """
+def _change_and_error(runs: list[Path]) -> tuple[float, float]:
+    """The change of the evaluation return from iteration 0 to the last (mean over seeds) and its
+    standard error: over several seeds, the sample sd of the per-seed changes / sqrt(seeds); for
+    one seed, that of the difference of its first and last evaluation means (episodes
+    independent). NaN where it cannot be told."""
     changes, errors = [], []
     for run in runs:
         rows = read_metrics(run / "metrics.csv")
@@ -326,69 +324,55 @@ def _change_in_errors(runs: list[Path]) -> str:
             changes.append(rows[-1]["eval_return"] - rows[0]["eval_return"])
             se = eval_standard_errors(run)
             errors.append(float(np.hypot(se[0], se[-1])))
+    if not changes:
+        return float("nan"), float("nan")
     if len(changes) > 1:
-        se_mean = float(np.std(changes, ddof=1) / math.sqrt(len(changes)))
-        return (f" (per seed {', '.join(f'{c:+.1f}' for c in changes)}; standard error of their mean "
-                f"{se_mean:.1f})")
-    if len(changes) == 1 and math.isfinite(errors[0]) and errors[0] > 0:
-        return f" ({abs(changes[0]) / errors[0]:.1f} standard errors of the two evaluations)"
-    return ""
+        return float(np.mean(changes)), float(np.std(changes, ddof=1) / math.sqrt(len(changes)))
+    return changes[0], errors[0]
 
 
-def _first_iteration(run: Path) -> str:
-    """What a run's iteration 0 evaluates, from its config, as a parenthesis for :func:`describe`."""
-    cfg = yaml.safe_load((run / "config.yaml").read_text())
-    if cfg.get("algorithm") != "mbpo":
-        return "trained on the random data only"
-    rollouts = " and model rollouts from it" if int(cfg.get("mbpo_rollout_length", 0)) > 0 else ""
-    return f"SAC after its first round of updates, on the random data{rollouts}"
+@dataclass(frozen=True)
+class CurveSummary:
+    """How one experiment's mean curve over its seeds moved, for a computed table."""
+
+    experiment: str
+    seeds: tuple[int, ...]
+    first_iteration: str
+    """What its iteration 0 evaluates: MPC with one model of the random data, or SAC after its
+    first round of updates."""
+    start: float
+    """The mean over seeds of the evaluation return at iteration 0."""
+    final: float
+    change: float
+    """Final minus iteration 0, the mean over seeds."""
+    change_error: float
+    """The standard error of ``change`` (:func:`_change_and_error`)."""
+    best_iteration: int
+    """The iteration where the mean over seeds peaks (the "best iteration" of the glossary)."""
+    best: float
+    verdict: str
 
 
-def describe(results: str | Path = "results") -> dict[str, str]:
-    """A paragraph per experiment, computed from its runs: experiment name -> text.
-
-    It states the final and best evaluation returns, how the curve moved from iteration 0 to the
-    end and how that change compares with its noise (:func:`_change_in_errors`), and the verdict.
-    Iteration 0 is named by what it is (:func:`_first_iteration`): for MPC one model trained on
-    the random data only, for MBPO and SAC the actor after its first round of updates. Nothing in
-    it is typed in.
-    """
+def curve_summaries(results: str | Path = "results") -> list[CurveSummary]:
+    """Per finished experiment with more than one iteration of evaluations: where its mean curve
+    started, ended and peaked, and the change against its noise. Experiments without evaluation
+    returns (the model-only runs, the first assignment's) are left out."""
     groups = _runs_by_experiment(results)
-    out: dict[str, str] = {}
+    out = []
     for s in summarize(results):
         runs = groups[s.experiment]
-        seeds = f"seed{'s' if len(s.seeds) > 1 else ''} {', '.join(map(str, s.seeds))}"
-        if s.expectation and s.expectation.metric == "loss_at_500" or all(math.isnan(v) for v in s.final):
-            text = (f"Training loss at step 500: {', '.join(f'{v:.3f}' for v in s.loss_at_500)} "
-                    f"({seeds}).")
-        else:
-            ret, _ = _curve(runs)  # the spread is judged per run (_change_in_errors)
-            text = f"Final evaluation return {mean_spread(s.final)} ({seeds}, {s.env_steps_text} env steps)"
-            if len(ret) > 1:
-                change = ret[-1] - ret[0]
-                best_it = int(np.nanargmax(ret))
-                text += (f"; from {ret[0]:.1f} at iteration 0 ({_first_iteration(runs[0])}) it "
-                         f"{'rose' if change > 0 else 'fell'} by {abs(change):.1f}{_change_in_errors(runs)}, "
-                         f"and {'the mean over seeds' if len(runs) > 1 else 'the curve'} peaked at "
-                         f"iteration {best_it}, at {ret[best_it]:.1f}")
-            text += "."
-        e = s.expectation
-        if e is None:
-            text += " The assignment gives no number for it."
-        elif s.verdict == "not comparable":
-            text += f" The assignment expects {e.text}, but the returns are not on its scale."
-        elif s.verdict == "previous task":
-            text += (f" The assignment expects {e.text}, but these runs were made on the previous "
-                     "definition of the task, so they are not judged against it until they are re-run.")
-        else:
-            text += f" The assignment expects {e.text}: **{s.verdict}**."
-        if s.previous_task and s.verdict != "previous task":
-            text += " Made on the previous definition of the task (kept until it is re-run)."
-        if "bfloat16" in s.planning_dtypes:
-            text += " Planned in bfloat16."
-        if "int8" in s.planning_dtypes:
-            text += " Planned with int8 hidden layers."
-        out[s.experiment] = text
+        if any(math.isnan(v) for v in s.final) or (s.expectation and s.expectation.metric == "loss_at_500"):
+            continue
+        ret, _ = _curve(runs)
+        if len(ret) < 2 or np.isnan(ret).all():
+            continue
+        cfg = yaml.safe_load((runs[0] / "config.yaml").read_text())
+        first = ("MPC, model of random data" if cfg.get("algorithm") != "mbpo"
+                 else "SAC, first round of updates")
+        change, error = _change_and_error(runs)
+        best = int(np.nanargmax(ret))
+        out.append(CurveSummary(s.experiment, tuple(s.seeds), first, float(ret[0]), float(ret[-1]), change, error,
+                                best, float(ret[best]), s.verdict))
     return out
 
 
@@ -428,6 +412,7 @@ def machine_name(segment: dict) -> str:
     return f"{segment.get('cpu', '?')} [{flags}]"
 
 
-__all__ = ["ExperimentSummary", "FinalEvaluation", "cumulative_planning_gflop", "describe", "eval_standard_errors",
+__all__ = ["CurveSummary", "ExperimentSummary", "FinalEvaluation", "cumulative_planning_gflop", "curve_summaries",
+           "eval_standard_errors",
            "final_evaluations", "iteration_statistics", "machine_name", "made_on_previous_task", "mean_spread",
            "run_dirs", "run_progress", "run_returns", "seed_runs", "summarize", "unfinished_runs"]
