@@ -326,14 +326,14 @@ def main(argv: list[str] | None = None) -> int:
                 if pname == "RS":
                     planner = RandomShooting(NUM_SEQUENCES, HORIZON, task.act_low, task.act_high, seed=0)
                 else:
-                    planner = CEM(NUM_SEQUENCES, HORIZON, CEM_ITERS, CEM_ELITES, CEM_ALPHA,
-                                  task.act_low, task.act_high, seed=0)
+                    planner = CEM(NUM_SEQUENCES, HORIZON, task.act_low, task.act_high, num_iters=CEM_ITERS,
+                                  num_elites=CEM_ELITES, alpha=CEM_ALPHA, seed=0)
                 policy = MPCPolicy(model, task, planner, inference_dtype=inf_dtype, seed=0)
                 variants[(pname, P, impl)] = lambda policy=policy, obs=obs: policy(obs)
             if other_impl:
                 planner = (RandomShooting(NUM_SEQUENCES, HORIZON, task.act_low, task.act_high, seed=0) if pname == "RS"
-                           else CEM(NUM_SEQUENCES, HORIZON, CEM_ITERS, CEM_ELITES, CEM_ALPHA,
-                                    task.act_low, task.act_high, seed=0))
+                           else CEM(NUM_SEQUENCES, HORIZON, task.act_low, task.act_high, num_iters=CEM_ITERS,
+                                    num_elites=CEM_ELITES, alpha=CEM_ALPHA, seed=0))
                 policy = MPCPolicy(model, task, planner, seed=0)
 
                 def with_other_kernels(policy=policy, obs=obs):

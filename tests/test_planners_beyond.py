@@ -271,7 +271,7 @@ def test_planner_is_deterministic_given_its_seed_and_active_rows_keep_their_acti
 
     def make(seed):
         if cls is ICEM:
-            return ICEM(40, 3, 3, 6, [-1, -1], [1, 1], seed=seed, objective=obj)
+            return ICEM(40, 3, [-1, -1], [1, 1], num_iters=3, num_elites=6, seed=seed, objective=obj)
         return MPPI(40, 3, [-1, -1], [1, 1], num_iters=2, seed=seed, objective=obj)
 
     a, b, c = make(7), make(7), make(8)
@@ -288,9 +288,9 @@ def test_planner_is_deterministic_given_its_seed_and_active_rows_keep_their_acti
 
 def test_planners_report_their_candidates_per_decision():
     assert RandomShooting(100, 5, [-1], [1]).evaluations_per_decision() == 100
-    assert CEM(100, 5, 4, 10, 1.0, [-1], [1]).evaluations_per_decision() == 400
+    assert CEM(100, 5, [-1], [1], num_iters=4, num_elites=10, alpha=1.0).evaluations_per_decision() == 400
     assert MPPI(100, 5, [-1], [1], num_iters=3).evaluations_per_decision() == 300
-    icem = ICEM(100, 5, 3, 10, [-1], [1], population_decay=2.0, keep_elites=0.5)
+    icem = ICEM(100, 5, [-1], [1], num_iters=3, num_elites=10, population_decay=2.0, keep_elites=0.5)
     # 100 + max(50, 20) + max(25, 20), 5 kept elites at iterations 1, 2 and (warm) 0, the mean
     assert icem.evaluations_per_decision(warm=False) == 100 + 50 + 25 + 5 * 2 + 1
     assert icem.evaluations_per_decision(warm=True) == 100 + 50 + 25 + 5 * 3 + 1
@@ -298,13 +298,13 @@ def test_planners_report_their_candidates_per_decision():
 
 def test_bad_arguments_name_the_problem():
     with pytest.raises(ValueError, match="num_elites"):
-        ICEM(10, 3, 2, 11, [-1], [1])
+        ICEM(10, 3, [-1], [1], num_iters=2, num_elites=11)
     with pytest.raises(ValueError, match="population_decay"):
-        ICEM(10, 3, 2, 2, [-1], [1], population_decay=0.5)
+        ICEM(10, 3, [-1], [1], num_iters=2, num_elites=2, population_decay=0.5)
     with pytest.raises(ValueError, match="keep_elites"):
-        ICEM(10, 3, 2, 2, [-1], [1], keep_elites=1.5)
+        ICEM(10, 3, [-1], [1], num_iters=2, num_elites=2, keep_elites=1.5)
     with pytest.raises(ValueError, match="noise_beta"):
-        ICEM(10, 3, 2, 2, [-1], [1], noise_beta=-1.0)
+        ICEM(10, 3, [-1], [1], num_iters=2, num_elites=2, noise_beta=-1.0)
     with pytest.raises(ValueError, match="temperature"):
         MPPI(10, 3, [-1], [1], temperature=0.0)
     with pytest.raises(ValueError, match="noise_std"):

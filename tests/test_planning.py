@@ -196,7 +196,7 @@ def test_nan_returns_never_win():
     rs.plan(torch.zeros(2, 1))
     best = objective_calls[0][:, 1:].max(1).values
     assert torch.equal(rs.last_returns.max(1).values, best)
-    cem = CEM(50, 1, 2, 5, 1.0, [-1], [1], seed=0, objective=objective)
+    cem = CEM(50, 1, [-1], [1], num_iters=2, num_elites=5, alpha=1.0, seed=0, objective=objective)
     cem.plan(torch.zeros(2, 1))
     assert torch.isfinite(cem.last_elite_returns).all()
 
@@ -388,7 +388,7 @@ def test_planner_longer_horizon_1d():
     model = identity_model(1)
     task = FakeTask(lambda o, u, n: -((u - 0.5 * o) ** 2).sum(-1))
     obs = torch.tensor([[0.8], [-1.2]], dtype=torch.float64)
-    cem = CEM(300, 2, 6, 30, 0.9, [-1], [1], seed=3, objective=ImaginedReturn(model, task))
+    cem = CEM(300, 2, [-1], [1], num_iters=6, num_elites=30, alpha=0.9, seed=3, objective=ImaginedReturn(model, task))
     cem.plan(obs)
     np.testing.assert_allclose(cem.last_mean.squeeze(-1).numpy(),
                                0.5 * obs.numpy().repeat(2, 1), atol=0.03)
@@ -414,7 +414,7 @@ def test_cem_elites_and_smoothing():
     std0 = (torch.tensor(high) - torch.tensor(low)).double() / math.sqrt(12)
 
     rec = RecordingObjective(inner)
-    cem = CEM(K, 3, 1, J, alpha=1.0, act_low=low, act_high=high, seed=1, objective=rec)
+    cem = CEM(K, 3, num_iters=1, num_elites=J, alpha=1.0, act_low=low, act_high=high, seed=1, objective=rec)
     action = cem.plan(obs)
     (seqs, ret), = rec.seen
     # iteration 0 is uniform within the bounds
@@ -434,7 +434,7 @@ def test_cem_elites_and_smoothing():
         assert ret[p, mask].min() >= ret[p, ~mask].max()
 
     # alpha = 0: the distribution never moves, whatever the elites
-    cem0 = CEM(K, 3, 4, J, alpha=0.0, act_low=low, act_high=high, seed=1, objective=inner)
+    cem0 = CEM(K, 3, num_iters=4, num_elites=J, alpha=0.0, act_low=low, act_high=high, seed=1, objective=inner)
     a0 = cem0.plan(obs)
     torch.testing.assert_close(cem0.last_mean, mid.expand(P, 3, 2), rtol=0, atol=0)
     torch.testing.assert_close(cem0.last_std, std0.expand(P, 3, 2), rtol=0, atol=1e-15)
@@ -442,7 +442,7 @@ def test_cem_elites_and_smoothing():
 
     # 0 < alpha < 1: mean <- alpha * elite_mean + (1 - alpha) * mean, same for std
     rec2 = RecordingObjective(inner)
-    cem2 = CEM(K, 3, 2, J, alpha=0.3, act_low=low, act_high=high, seed=2, objective=rec2)
+    cem2 = CEM(K, 3, num_iters=2, num_elites=J, alpha=0.3, act_low=low, act_high=high, seed=2, objective=rec2)
     cem2.plan(obs)
     mean, std = mid.expand(P, 3, 2), std0.expand(P, 3, 2)
     for seqs, ret in rec2.seen:
@@ -494,7 +494,7 @@ def test_cem_warm_start_shifts_mean_and_resets_std():
         return -((acts - targets.view(1, 1, H, 1)) ** 2).sum((-1, -2))
 
     rec = RecordingObjective(objective)
-    cem = CEM(K, H, 5, 20, 1.0, [-1, -1], [1, 1], warm_start=True, seed=0, objective=rec)
+    cem = CEM(K, H, [-1, -1], [1, 1], num_iters=5, num_elites=20, alpha=1.0, warm_start=True, seed=0, objective=rec)
     cem.plan(obs)
     first_mean = cem.last_mean.clone()
     np.testing.assert_allclose(first_mean[..., 0].numpy(), targets.expand(P, H).numpy(), atol=0.1)
@@ -514,7 +514,8 @@ def test_planners_are_deterministic_given_seed():
 
     def make(seed, cls):
         if cls is CEM:
-            return CEM(64, 3, 3, 8, 0.8, [-1, -1], [1, 1], seed=seed, warm_start=True, objective=objective)
+            return CEM(64, 3, [-1, -1], [1, 1], num_iters=3, num_elites=8, alpha=0.8, seed=seed, warm_start=True,
+                       objective=objective)
         return RandomShooting(64, 3, [-1, -1], [1, 1], seed=seed, warm_start=True, objective=objective)
 
     for cls in (CEM, RandomShooting):
@@ -532,19 +533,19 @@ def test_planners_are_deterministic_given_seed():
 def test_planner_argument_errors():
     lo, hi = [-1.0], [1.0]
     with pytest.raises(ValueError, match="num_elites"):
-        CEM(10, 5, 2, 11, 0.5, lo, hi)
+        CEM(10, 5, lo, hi, num_iters=2, num_elites=11, alpha=0.5)
     with pytest.raises(ValueError, match="num_elites"):
-        CEM(10, 5, 2, 0, 0.5, lo, hi)
+        CEM(10, 5, lo, hi, num_iters=2, num_elites=0, alpha=0.5)
     with pytest.raises(ValueError, match="horizon"):
-        CEM(10, 0, 2, 5, 0.5, lo, hi)
+        CEM(10, 0, lo, hi, num_iters=2, num_elites=5, alpha=0.5)
     with pytest.raises(ValueError, match="horizon"):
         RandomShooting(10, 0, lo, hi)
     with pytest.raises(ValueError, match="alpha"):
-        CEM(10, 5, 2, 5, 1.5, lo, hi)
+        CEM(10, 5, lo, hi, num_iters=2, num_elites=5, alpha=1.5)
     with pytest.raises(ValueError, match="alpha"):
-        CEM(10, 5, 2, 5, -0.1, lo, hi)
+        CEM(10, 5, lo, hi, num_iters=2, num_elites=5, alpha=-0.1)
     with pytest.raises(ValueError, match="num_iters"):
-        CEM(10, 5, 0, 5, 0.5, lo, hi)
+        CEM(10, 5, lo, hi, num_iters=0, num_elites=5, alpha=0.5)
     with pytest.raises(ValueError, match="num_sequences"):
         RandomShooting(0, 5, lo, hi)
     with pytest.raises(TypeError, match="num_sequences"):
@@ -554,7 +555,7 @@ def test_planner_argument_errors():
     with pytest.raises(ValueError, match="same length"):
         RandomShooting(10, 5, [-1.0, -1.0], [1.0])
     with pytest.raises(ValueError, match="init_std"):
-        CEM(10, 5, 2, 5, 0.5, lo, hi, init_std=[0.1, 0.2])
+        CEM(10, 5, lo, hi, num_iters=2, num_elites=5, alpha=0.5, init_std=[0.1, 0.2])
     rs = RandomShooting(10, 5, lo, hi, seed=0)
     with pytest.raises(ValueError, match="objective"):
         rs.plan(torch.zeros(2, 1))
@@ -578,7 +579,7 @@ def test_planner_argument_errors():
 
 def test_mpc_point_mass_reaches_target_closed_loop():
     model, task = point_mass(2, members=2), point_mass_task(2)
-    planner = CEM(150, 12, 3, 15, 0.9, [-1, -1], [1, 1], seed=0, warm_start=True)
+    planner = CEM(150, 12, [-1, -1], [1, 1], num_iters=3, num_elites=15, alpha=0.9, seed=0, warm_start=True)
     policy = MPCPolicy(model, task, planner, dtype=torch.float64)
     obs = np.array([[1.0, -0.6, 0.0, 0.0], [-0.5, 0.8, 0.3, 0.0]])
     start_dist = np.linalg.norm(obs[:, :2], axis=1)
@@ -751,7 +752,8 @@ def test_active_mask_imagines_only_active_rows_and_keeps_their_actions():
     mask = torch.tensor([True, False, True, True, False])
     for make in (
         lambda: RandomShooting(64, 3, [-1, -1], [1, 1], seed=4, warm_start=True, objective=counting),
-        lambda: CEM(64, 3, 3, 8, 0.8, [-1, -1], [1, 1], seed=4, warm_start=True, objective=counting),
+        lambda: CEM(64, 3, [-1, -1], [1, 1], num_iters=3, num_elites=8, alpha=0.8, seed=4, warm_start=True,
+                    objective=counting),
     ):
         full, part = make(), make()
         for _ in range(3):  # several calls: the warm-start memory must stay aligned too

@@ -47,10 +47,11 @@ def test_the_planners_keys_are_config_keys_declared_once_beside_each_planner():
     for cls in PLANNERS.values():
         if cls.Settings is not None:
             assert {f.name for f in dataclasses.fields(cls.Settings)} <= config_keys
-    # no planner restates the shared arguments after the bounds: they pass through **shared
+    # no planner restates the shared arguments: (K, H, bounds) pass through *args, the rest **shared
+    shared = set(inspect.signature(Planner.__init__).parameters) - {"self"}
     for cls in PLANNERS.values():
         params = inspect.signature(cls.__init__).parameters
-        assert not {"warm_start", "objective", "seed", "generator"} & set(params), cls.__name__
+        assert not shared & set(params), (cls.__name__, shared & set(params))
     assert "evaluations_per_decision" in Planner.__abstractmethods__
 
 

@@ -6,7 +6,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 import torch
 from torch import Tensor
 
@@ -68,12 +67,11 @@ class CEM(Planner):
     the two agree.)
 
     Args:
-        num_sequences: K, samples per iteration.
-        horizon: H.
-        num_iters: M >= 1.
-        num_elites: J, 1 <= J <= K.
+        num_sequences, horizon, act_low, act_high: K (samples per iteration), H and the
+            (act_dim,) action bounds, positional, as for every :class:`~mbrl_lib.planning.base.Planner`.
+        num_iters: M >= 1 (keyword).
+        num_elites: J, 1 <= J <= K (keyword).
         alpha: smoothing weight in [0, 1] of the new elite statistics.
-        act_low, act_high: (act_dim,) action bounds.
         warm_start: if True, an episode's initial mean is its previous final mean shifted
             one step forward, with the mid-action appended; its initial std is reset to
             ``init_std`` and iteration 0 samples from that Gaussian (clipped) instead of
@@ -97,20 +95,9 @@ class CEM(Planner):
     def check_config(cls, cfg: Any) -> None:
         CEMSettings.check(cfg)
 
-    def __init__(
-        self,
-        num_sequences: int,
-        horizon: int,
-        num_iters: int,
-        num_elites: int,
-        alpha: float,
-        act_low: Sequence[float] | np.ndarray | Tensor,
-        act_high: Sequence[float] | np.ndarray | Tensor,
-        *,
-        init_std: float | Sequence[float] | None = None,
-        **shared: Any,
-    ) -> None:
-        super().__init__(num_sequences, horizon, act_low, act_high, **shared)
+    def __init__(self, *args: Any, num_iters: int, num_elites: int, alpha: float = 1.0,
+                 init_std: float | Sequence[float] | None = None, **shared: Any) -> None:
+        super().__init__(*args, **shared)
         self.num_iters = _check_int("num_iters", num_iters, 1)
         self.num_elites = _check_elites(num_elites, self.num_sequences)
         self.alpha = _check_float("alpha", alpha, 0.0, 1.0)

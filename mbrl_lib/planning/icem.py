@@ -79,11 +79,10 @@ class ICEM(Planner):
     """The improved cross-entropy method (see the module docstring for the five changes).
 
     Args:
-        num_sequences: N, new samples of the first iteration (later ones shrink by ``decay``).
-        horizon: H.
-        num_iters: M >= 1 refits per decision.
-        num_elites: J, the best sequences the Gaussian is refit on (1 <= J <= N).
-        act_low, act_high: (act_dim,) action bounds.
+        num_sequences, horizon, act_low, act_high: N (new samples of the first iteration;
+            later ones shrink by ``decay``), H and the (act_dim,) action bounds, positional.
+        num_iters: M >= 1 refits per decision (keyword).
+        num_elites: J, the best sequences the Gaussian is refit on, 1 <= J <= N (keyword).
         alpha: weight in [0, 1] of the new elite statistics in the refit (the paper's
             momentum 0.1 on the old mean is ``alpha = 0.9``).
         noise_beta: exponent of the colored noise (0: white, as CEM; larger: smoother sequences).
@@ -123,24 +122,11 @@ class ICEM(Planner):
     def check_config(cls, cfg: Any) -> None:
         ICEMSettings.check(cfg)
 
-    def __init__(
-        self,
-        num_sequences: int,
-        horizon: int,
-        num_iters: int,
-        num_elites: int,
-        act_low: Sequence[float] | np.ndarray | Tensor,
-        act_high: Sequence[float] | np.ndarray | Tensor,
-        *,
-        alpha: float = 0.9,
-        noise_beta: float = 2.0,
-        population_decay: float = 1.25,
-        keep_elites: float = 0.3,
-        init_std: float | Sequence[float] | None = None,
-        **shared: Any,
-    ) -> None:
+    def __init__(self, *args: Any, num_iters: int, num_elites: int, alpha: float = 0.9, noise_beta: float = 2.0,
+                 population_decay: float = 1.25, keep_elites: float = 0.3,
+                 init_std: float | Sequence[float] | None = None, **shared: Any) -> None:
         shared.setdefault("warm_start", True)     # iCEM keeps elites across decisions by design
-        super().__init__(num_sequences, horizon, act_low, act_high, **shared)
+        super().__init__(*args, **shared)
         self.num_iters = _check_int("num_iters", num_iters, 1)
         self.num_elites = _check_elites(num_elites, self.num_sequences)
         self.alpha = _check_float("alpha", alpha, 0.0, 1.0)

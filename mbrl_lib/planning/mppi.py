@@ -25,7 +25,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 import torch
 from torch import Tensor
 
@@ -74,9 +73,8 @@ class MPPI(Planner):
     """Exponentially weighted averaging of perturbed plans (eqs. (1)-(2) of the module docstring).
 
     Args:
-        num_sequences: K, perturbed sequences per iteration.
-        horizon: H.
-        act_low, act_high: (act_dim,) action bounds.
+        num_sequences, horizon, act_low, act_high: K (perturbed sequences per iteration), H
+            and the (act_dim,) action bounds, positional.
         temperature: lambda > 0, in units of return (the planner's objective).
         noise_std: sigma, a float or (act_dim,) values (default: the std of the uniform
             distribution on the box, ``(high - low) / sqrt(12)``).
@@ -111,21 +109,10 @@ class MPPI(Planner):
     def check_config(cls, cfg: Any) -> None:
         MPPISettings.check(cfg)
 
-    def __init__(
-        self,
-        num_sequences: int,
-        horizon: int,
-        act_low: Sequence[float] | np.ndarray | Tensor,
-        act_high: Sequence[float] | np.ndarray | Tensor,
-        *,
-        temperature: float = 1.0,
-        noise_std: float | Sequence[float] | None = None,
-        noise_beta: float = 0.0,
-        num_iters: int = 1,
-        **shared: Any,
-    ) -> None:
+    def __init__(self, *args: Any, temperature: float = 1.0, noise_std: float | Sequence[float] | None = None,
+                 noise_beta: float = 0.0, num_iters: int = 1, **shared: Any) -> None:
         shared.setdefault("warm_start", True)     # MPPI refines one plan from decision to decision
-        super().__init__(num_sequences, horizon, act_low, act_high, **shared)
+        super().__init__(*args, **shared)
         self.temperature = _check_float("temperature", temperature, 0.0, low_open=True)
         self.num_iters = _check_int("num_iters", num_iters, 1)
         self.noise_beta = _check_float("noise_beta", noise_beta, 0.0)
