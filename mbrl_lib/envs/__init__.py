@@ -1,4 +1,6 @@
-"""Environments: registration with gymnasium and batched task functions for planning.
+"""Environments: registration with gymnasium and batched task functions for planning, read off
+one :class:`~mbrl_lib.envs.spec.EnvSpec` per task (each environment module ends with its own;
+gymnasium's tasks are in :mod:`~mbrl_lib.envs.gymnasium_tasks`).
 
 Importing this package (``import mbrl_lib`` does) registers
 
