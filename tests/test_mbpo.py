@@ -339,3 +339,45 @@ def test_the_homework_config_gives_the_reference_order_of_operations(monkeypatch
     monkeypatch.setattr(algo.agent, "update", update)
     algo.iteration(0, Stopwatch())
     assert events[0] == ("rollout", 5, "mean", 5 * k) and [e[0] for e in events[1:]] == ["update"] * 5
+
+
+def test_an_iteration_logs_what_may_explain_the_ranking_of_the_rollout_lengths(tmp_path):
+    # the model's 1-step and k-step error on the evaluation episodes, the share of real data in
+    # the SAC batches, the critics' target scale; without a model (k = 0) the errors are NaN
+    import math
+
+    from mbrl_lib.experiments import load_config, run_experiment
+    from mbrl_lib.experiments.fingerprint import FAMILIES
+    from mbrl_lib.experiments.run_folder import read_metrics
+
+    for family in ("mbpo_k0", "mbpo_k10"):
+        name, overrides = FAMILIES[family]
+        cfg = load_config(name, overrides + ["progress=false", "num_threads=1"], seed=2)
+        run_experiment(cfg, tmp_path / family, plots=False, log=False)
+        rows = read_metrics(tmp_path / family / "metrics.csv")
+        for r in rows:
+            assert math.isfinite(r["sac_target_mean"])
+            if family == "mbpo_k0":
+                assert math.isnan(r["model_error_1step"]) and r["sac_real_fraction"] == 1.0
+            else:
+                assert 0 < r["model_error_1step"] and 0 < r["model_error_kstep"] and 0 < r["sac_real_fraction"] < 1
+
+
+def test_the_model_error_on_episodes_is_the_open_loop_error_of_its_windows():
+    import math
+
+    from mbrl_lib.algorithms.episodes import model_errors_on
+    from mbrl_lib.models import DynamicsModel
+    from mbrl_lib.models.evaluation import open_loop_error
+
+    model = DynamicsModel(OBS_DIM, ACT_DIM, ensemble_size=2, hidden_sizes=(8,), seed=0)
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(13, OBS_DIM)).astype(np.float32)
+    act = rng.uniform(-1, 1, (12, ACT_DIM)).astype(np.float32)
+    model.update_normalizer(obs[:-1], act, obs[1:])
+    episode = {"obs": obs[:-1], "act": act, "next_obs": obs[1:]}
+    one, three = model_errors_on(model, [episode], k=3, stride=5)      # windows from t = 0, 5
+    windows = np.stack([obs[0:4], obs[5:9]]), np.stack([act[0:3], act[5:8]])
+    expected = open_loop_error(model, *windows, horizon=3)["mean_prediction_error"]
+    assert np.isclose(one, expected[0]) and np.isclose(three, expected[2])
+    assert all(math.isnan(v) for v in model_errors_on(model, [episode], k=20))   # no window fits

@@ -33,7 +33,7 @@ from tqdm.auto import tqdm
 from mbrl_lib.agents.mbpo import branch_rollouts, mixed_batch
 from mbrl_lib.agents.sac import SACAgent, SACConfig
 from mbrl_lib.algorithms.base import Algorithm, CheckpointView
-from mbrl_lib.algorithms.episodes import evaluate, make_env, metrics_row
+from mbrl_lib.algorithms.episodes import evaluate, make_env, metrics_row, model_errors_on
 from mbrl_lib.algorithms.model_fit import build_model, fit_dynamics
 from mbrl_lib.algorithms.seeding import stream_seed, torch_generator
 from mbrl_lib.clock import Stopwatch
@@ -110,6 +110,7 @@ class MBPO(Algorithm):
         gen = torch_generator(stream_seed(cfg.seed, it, "agent"), self.device)
         sac_metrics: dict[str, list[float]] = {}
         branched: dict[str, int] = {}
+        real_fractions: list[float] = []
         bar = tqdm(range(cfg.sac_updates_per_iter), desc=f"iter {it} SAC", leave=False, disable=not cfg.progress)
         for u in bar:
             chunk = cfg.mbpo_rollout_chunk
@@ -128,6 +129,7 @@ class MBPO(Algorithm):
             else:
                 ratio = cfg.mbpo_real_ratio
             batch = mixed_batch(real, imagined, cfg.sac_batch_size, ratio, rng, gen, device=self.device)
+            real_fractions.append(ratio if imagined is not None and len(imagined) else 1.0)
             for key, value in agent.update(batch).items():
                 if not np.isfinite(value):
                     raise NumericalError(
@@ -135,13 +137,20 @@ class MBPO(Algorithm):
                 sac_metrics.setdefault(key, []).append(value)
         # -- 4. evaluate the deterministic actor
         ev = evaluate(cfg, _StochasticActor(agent, deterministic=True), it, cfg.progress)
+        # what may explain a ranking of the rollout lengths: the model's error on the evaluation
+        # episodes (real states it never trained on) over one step and over k, the share of model
+        # data the SAC batches drew from, and the scale of the critics' targets
+        one_step, k_step = (model_errors_on(model, ev.trajectories, k) if model is not None
+                            else (float("nan"), float("nan")))
         return metrics_row(
             dynamics_loss=dyn_loss, eval_return=ev.mean, eval_return_std=ev.std, eval_return_min=ev.min,
             eval_return_max=ev.max, eval_ep_len=ev.mean_len, train_return=float(res.episode_returns.mean()),
             buffer_size=len(real), model_buffer_size=0 if imagined is None else len(imagined),
             model_nonfinite_dropped=branched.get("nonfinite_dropped", 0),
+            model_error_1step=one_step, model_error_kstep=k_step,
+            sac_real_fraction=float(np.mean(real_fractions)) if real_fractions else float("nan"),
             **{f"sac_{key}": float(np.mean(v[-100:])) for key, v in sac_metrics.items()
-               if key in ("critic_loss", "actor_loss", "alpha", "entropy", "q_mean")},
+               if key in ("critic_loss", "actor_loss", "alpha", "entropy", "q_mean", "target_mean")},
         )
 
     def state(self) -> dict[str, Any]:
