@@ -8,7 +8,6 @@ imagined return of each candidate under a learned model (eq. 8 of the assignment
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from typing import Any, ClassVar
@@ -18,63 +17,12 @@ import torch
 from torch import Tensor
 
 from mbrl_lib.errors import NumericalError
+from mbrl_lib.planning.checks import as_bound, check_int
 
 __all__ = ["Objective", "Planner"]
 
 Objective = Callable[[Tensor, Tensor], Tensor]
 """``objective(start_obs (P, obs_dim), actions (P, K, H, act_dim)) -> returns (P, K)``."""
-
-
-def _check_int(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name} must be an int >= {minimum}, got {value!r}")
-    if value < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value}")
-    return int(value)
-
-
-def _check_float(name: str, value: Any, low: float, high: float = math.inf, *,
-                 low_open: bool = False) -> float:
-    """``value`` as a float in ``[low, high]`` (``(low, high]`` with ``low_open``), else a clear error."""
-    interval = f"{'(' if low_open else '['}{low:g}, {high:g}]"
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise TypeError(f"{name} must be a float in {interval}, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value) or value < low or value > high or (low_open and value == low):
-        raise ValueError(f"{name} must be a finite float in {interval}, got {value}")
-    return value
-
-
-def _check_elites(num_elites: Any, num_sequences: int) -> int:
-    """J, the number of elites: an int in ``[1, num_sequences]``."""
-    num_elites = _check_int("num_elites", num_elites, 1)
-    if num_elites > num_sequences:
-        raise ValueError(f"num_elites must be <= num_sequences={num_sequences}, got {num_elites}")
-    return num_elites
-
-
-def _per_action_std(name: str, value: Any, act_dim: int, *, positive: bool = False) -> Tensor:
-    """A float or ``act_dim`` floats (``>= 0``, or ``> 0`` with ``positive``) as an (act_dim,) float64 tensor."""
-    std = torch.as_tensor(np.asarray(value, dtype=np.float64)).reshape(-1)
-    if std.numel() == 1:
-        std = std.expand(act_dim).clone()
-    bad = (std <= 0).any() if positive else (std < 0).any()
-    if std.numel() != act_dim or not torch.isfinite(std).all() or bad:
-        raise ValueError(
-            f"{name} must be a float {'>' if positive else '>='} 0 or {act_dim} such values, got {value!r}")
-    return std
-
-
-def _as_bound(name: str, value: Any) -> Tensor:
-    try:
-        arr = torch.as_tensor(np.asarray(value, dtype=np.float64))
-    except (TypeError, ValueError) as err:
-        raise TypeError(f"{name} must be a 1-D sequence of floats, got {value!r}") from err
-    if arr.dim() != 1 or arr.numel() < 1:
-        raise ValueError(f"{name} must be a non-empty 1-D sequence (one bound per action dim), got shape {tuple(arr.shape)}")
-    if not torch.isfinite(arr).all():
-        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
-    return arr
 
 
 class Planner(ABC):
@@ -134,10 +82,10 @@ class Planner(ABC):
         seed: int | None = None,
         generator: torch.Generator | None = None,
     ) -> None:
-        self.num_sequences = _check_int("num_sequences", num_sequences, 1)
-        self.horizon = _check_int("horizon", horizon, 1)
-        low = _as_bound("act_low", act_low)
-        high = _as_bound("act_high", act_high)
+        self.num_sequences = check_int("num_sequences", num_sequences, 1)
+        self.horizon = check_int("horizon", horizon, 1)
+        low = as_bound("act_low", act_low)
+        high = as_bound("act_high", act_high)
         if low.shape != high.shape:
             raise ValueError(
                 f"act_low and act_high must have the same length, got {low.numel()} and {high.numel()}"
@@ -155,7 +103,7 @@ class Planner(ABC):
         if seed is not None and generator is not None:
             raise ValueError("pass either seed or generator, not both")
         if seed is not None:
-            _check_int("seed", seed, 0)
+            check_int("seed", seed, 0)
         if generator is not None and not isinstance(generator, torch.Generator):
             raise TypeError(f"generator must be a torch.Generator, got {type(generator).__name__}")
         self._seed = seed if seed is not None else int(torch.randint(0, 2**62, (1,)).item())
@@ -385,8 +333,3 @@ def _masked_objective(objective: Objective, mask: Tensor) -> Objective:
         return out
 
     return masked
-
-
-def uniform_std(low: Tensor, high: Tensor) -> Tensor:
-    """Standard deviation of the uniform distribution on [low, high]: (high - low) / sqrt(12)."""
-    return (high - low) / math.sqrt(12.0)

@@ -9,13 +9,12 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from mbrl_lib.planning.base import (
-    Objective,
-    Planner,
-    _check_elites,
-    _check_float,
-    _check_int,
-    _per_action_std,
+from mbrl_lib.planning.base import Objective, Planner
+from mbrl_lib.planning.checks import (
+    check_elites,
+    check_float,
+    check_int,
+    per_action_std,
     uniform_std,
 )
 from mbrl_lib.planning.registry import register_planner
@@ -98,11 +97,11 @@ class CEM(Planner):
     def __init__(self, *args: Any, num_iters: int, num_elites: int, alpha: float = 1.0,
                  init_std: float | Sequence[float] | None = None, **shared: Any) -> None:
         super().__init__(*args, **shared)
-        self.num_iters = _check_int("num_iters", num_iters, 1)
-        self.num_elites = _check_elites(num_elites, self.num_sequences)
-        self.alpha = _check_float("alpha", alpha, 0.0, 1.0)
+        self.num_iters = check_int("num_iters", num_iters, 1)
+        self.num_elites = check_elites(num_elites, self.num_sequences)
+        self.alpha = check_float("alpha", alpha, 0.0, 1.0)
         self._init_std64 = (uniform_std(self._low64, self._high64) if init_std is None
-                            else _per_action_std("init_std", init_std, self.act_dim))
+                            else per_action_std("init_std", init_std, self.act_dim))
         self.last_mean: Tensor | None = None
         self.last_std: Tensor | None = None
         self.last_returns: Tensor | None = None

@@ -32,16 +32,15 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from mbrl_lib.planning.base import (
-    Objective,
-    Planner,
-    _check_elites,
-    _check_float,
-    _check_int,
-    _per_action_std,
+from mbrl_lib.planning.base import Objective, Planner
+from mbrl_lib.planning.cem import CEMSettings
+from mbrl_lib.planning.checks import (
+    check_elites,
+    check_float,
+    check_int,
+    per_action_std,
     uniform_std,
 )
-from mbrl_lib.planning.cem import CEMSettings
 from mbrl_lib.planning.noise import colored_noise
 from mbrl_lib.planning.registry import register_planner
 
@@ -127,14 +126,14 @@ class ICEM(Planner):
                  init_std: float | Sequence[float] | None = None, **shared: Any) -> None:
         shared.setdefault("warm_start", True)     # iCEM keeps elites across decisions by design
         super().__init__(*args, **shared)
-        self.num_iters = _check_int("num_iters", num_iters, 1)
-        self.num_elites = _check_elites(num_elites, self.num_sequences)
-        self.alpha = _check_float("alpha", alpha, 0.0, 1.0)
-        self.noise_beta = _check_float("noise_beta", noise_beta, 0.0)
-        self.population_decay = _check_float("population_decay", population_decay, 1.0)
-        self.keep_elites = _check_float("keep_elites", keep_elites, 0.0, 1.0)
+        self.num_iters = check_int("num_iters", num_iters, 1)
+        self.num_elites = check_elites(num_elites, self.num_sequences)
+        self.alpha = check_float("alpha", alpha, 0.0, 1.0)
+        self.noise_beta = check_float("noise_beta", noise_beta, 0.0)
+        self.population_decay = check_float("population_decay", population_decay, 1.0)
+        self.keep_elites = check_float("keep_elites", keep_elites, 0.0, 1.0)
         self._init_std64 = (uniform_std(self._low64, self._high64) if init_std is None
-                            else _per_action_std("init_std", init_std, self.act_dim))
+                            else per_action_std("init_std", init_std, self.act_dim))
         self._elite_memory: Tensor | None = None  # (P, n_keep, H, A) last decision's elites
         self.last_mean: Tensor | None = None
         self.last_std: Tensor | None = None

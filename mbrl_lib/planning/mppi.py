@@ -28,14 +28,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from mbrl_lib.planning.base import (
-    Objective,
-    Planner,
-    _check_float,
-    _check_int,
-    _per_action_std,
-    uniform_std,
-)
+from mbrl_lib.planning.base import Objective, Planner
+from mbrl_lib.planning.checks import check_float, check_int, per_action_std, uniform_std
 from mbrl_lib.planning.noise import colored_noise
 from mbrl_lib.planning.registry import register_planner
 
@@ -113,11 +107,11 @@ class MPPI(Planner):
                  noise_beta: float = 0.0, num_iters: int = 1, **shared: Any) -> None:
         shared.setdefault("warm_start", True)     # MPPI refines one plan from decision to decision
         super().__init__(*args, **shared)
-        self.temperature = _check_float("temperature", temperature, 0.0, low_open=True)
-        self.num_iters = _check_int("num_iters", num_iters, 1)
-        self.noise_beta = _check_float("noise_beta", noise_beta, 0.0)
+        self.temperature = check_float("temperature", temperature, 0.0, low_open=True)
+        self.num_iters = check_int("num_iters", num_iters, 1)
+        self.noise_beta = check_float("noise_beta", noise_beta, 0.0)
         self._noise_std64 = (uniform_std(self._low64, self._high64) if noise_std is None
-                             else _per_action_std("noise_std", noise_std, self.act_dim, positive=True))
+                             else per_action_std("noise_std", noise_std, self.act_dim, positive=True))
         self.last_plan: Tensor | None = None
         self.last_weights: Tensor | None = None
         self.last_returns: Tensor | None = None
