@@ -259,3 +259,15 @@ def test_a_runs_code_paths_hold_its_own_config_chain_only():
         "mbrl_lib/configs/reacher_ablation.yaml", "mbrl_lib/configs/reacher_multi_iter.yaml"}   # its base
     # a config that is not shipped (a YAML elsewhere, or a renamed one): every config counts
     assert "mbrl_lib/configs" in code_paths({"name": "my_own_experiment"})
+
+
+def test_the_commands_of_runs_are_listed_collapsed():
+    from mbrl_lib.campaign.report import commands_dropdown
+
+    runs = [(f"{r.parent.name}/{r.name}", r) for r in run_dirs(RESULTS)[:3]]
+    text = commands_dropdown(runs)
+    assert text.startswith("````{admonition} The commands that made these runs\n:class: dropdown\n```text\n")
+    for label, run in runs:
+        command = json.loads((run / "run_info.json").read_text())["command"]
+        assert f"# {label} (finished" in text and f"\n{command}\n" in text
+    assert commands_dropdown([]) == ""

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterable
 from pathlib import Path
 
 import yaml
@@ -19,6 +20,7 @@ from mbrl_lib.campaign.summaries import (
     iteration_statistics,
     mean_spread,
     run_dirs,
+    run_progress,
     summarize,
     unfinished_runs,
 )
@@ -152,4 +154,23 @@ def write_report(results: str | Path = "results", details: bool = False) -> str:
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["iteration_statistics_table", "unfinished_table", "write_report"]
+def commands_dropdown(runs: Iterable[tuple[str, str | Path]], title: str = "The commands that made these runs") -> str:
+    """Markdown for a chapter: a collapsed dropdown listing, per ``(label, run folder)``, how far
+    the run got and the command that made it (with the number of resumes), in a code block whose
+    long lines scroll inside the dropdown instead of widening the page. Empty when ``runs`` is."""
+    lines = []
+    for label, run in runs:
+        run = Path(run)
+        info = json.loads((run / "run_info.json").read_text()) if (run / "run_info.json").exists() else {}
+        done, planned = run_progress(run)
+        state = "finished" if planned and done >= planned else f"{done} of {planned} iterations so far"
+        resumes = len(info.get("commands", [])) - 1
+        state += f", resumed {resumes} time{'s' if resumes != 1 else ''}" if resumes > 0 else ""
+        lines += [f"# {label} ({state})", info.get("command", "(no run_info.json: the command was not recorded)")]
+    if not lines:
+        return ""
+    body = "\n".join(lines)
+    return f"````{{admonition}} {title}\n:class: dropdown\n```text\n{body}\n```\n````\n"
+
+
+__all__ = ["commands_dropdown", "iteration_statistics_table", "unfinished_table", "write_report"]
