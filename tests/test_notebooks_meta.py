@@ -106,6 +106,39 @@ def test_outputs_are_committed(nb):
         "`make notebooks`")
 
 
+PAGE_WIDTH = 88
+"""Characters of a monospace output line that fit the book's content column at 1280 px."""
+
+
+def visible_text_outputs(cell: dict) -> list[str]:
+    """The text a reader sees printed under a cell: its streams and plain-text results (not
+    those with a rich form, which render as tables or figures); none for a removed cell."""
+    if {"remove-cell", "remove-output"} & set(cell["metadata"].get("tags", [])):
+        return []
+    texts = []
+    for out in cell.get("outputs", []):
+        if out.get("output_type") == "stream":
+            texts.append("".join(out["text"]))
+        elif "data" in out and "text/plain" in out["data"] and not (
+                set(out["data"]) & {"image/png", "text/html", "text/markdown",
+                                     "application/vnd.jupyter.widget-view+json"}):
+            texts.append("".join(out["data"]["text/plain"]))
+    return texts
+
+
+@pytest.mark.parametrize("nb", NOTEBOOKS, ids=lambda p: p.stem)
+def test_outputs_are_quiet_and_fit_the_page(nb):
+    # no traceback, no "nan +- nan", no printed line wider than the page (it would scroll)
+    wide, nans = [], []
+    for i, cell in enumerate(c for c in cells(nb) if c["cell_type"] == "code"):
+        assert not any(o.get("output_type") == "error" for o in cell.get("outputs", [])), f"{nb.name}: a traceback"
+        for text in visible_text_outputs(cell):
+            wide += [(i, len(line), line[:60]) for line in text.splitlines() if len(line) > PAGE_WIDTH]
+            nans += [line for line in text.splitlines() if "nan +- nan" in line or "nan ± nan" in line]
+    assert not nans, f"{nb.name}: {nans[:3]}"
+    assert not wide, f"{nb.name}: {len(wide)} output lines wider than {PAGE_WIDTH} characters: {wide[:4]}"
+
+
 @pytest.mark.parametrize("nb", NOTEBOOKS, ids=lambda p: p.stem)
 def test_glued_text_renders_as_written(nb):
     """myst-nb shows a {glue:text} value by reading its text/plain repr back as a Python literal
