@@ -103,3 +103,14 @@ def test_measuring_the_checked_out_commit_in_another_process_gives_the_fingerpri
         pytest.skip("needs a clean git checkout of mbrl_lib (the commit must hold the code that runs)")
     family = "random_shooting_obstacles"
     assert fp.measure_at_commit(code["git_commit"], [family]) == {family: fp.measure(family)["sha256"]}
+
+
+def test_a_commit_from_before_the_redesign_is_measured_with_its_own_library():
+    # 9456242 predates the moves (no mbrl_lib.configs package): the script must import only what
+    # every version of the library has
+    from mbrl_lib.experiments.git_provenance import changed_since
+
+    if changed_since("9456242", ("mbrl_lib/envs",)) is None:
+        pytest.skip("not a git checkout with the full history")
+    out = fp.measure_at_commit("9456242", ["random_shooting_obstacles"])
+    assert isinstance(out["random_shooting_obstacles"], str), out

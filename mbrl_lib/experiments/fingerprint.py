@@ -278,9 +278,8 @@ def behaviour_since(info: dict[str, Any], cfg: dict[str, Any],
 
 _AT_COMMIT = """
 import json, pathlib, sys, tempfile
-from mbrl_lib.configs import load_config
+from mbrl_lib.experiments import load_config, run_experiment  # where every version of the library has them
 from mbrl_lib.experiments.run_folder import read_metrics
-from mbrl_lib.experiments.runner import run_experiment
 out = {}
 for family, (name, overrides) in json.loads(sys.argv[1]).items():
     try:
