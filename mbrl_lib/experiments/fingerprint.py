@@ -28,6 +28,7 @@ Example (a fingerprint of the code at hand, a few seconds):
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -151,15 +152,21 @@ def family_of(cfg: dict[str, Any]) -> str | None:
     ...            "num_eval_trajectories": 5})
     'random_shooting_reacher'
     """
-    from mbrl_lib.configs import load_config
-
     wanted = _structure(cfg)
-    matches = [f for f, (name, overrides) in sorted(FAMILIES.items())
-               if _structure(load_config(name, overrides).to_dict()) == wanted]
+    matches = [f for f, structure in _family_structures() if structure == wanted]
     if not matches:
         return None
     chain = _config_chain(str(cfg.get("name", "")))
     return min(matches, key=lambda f: (FAMILIES[f][0] not in chain, f))
+
+
+@functools.cache
+def _family_structures() -> tuple[tuple[str, dict[str, Any]], ...]:
+    """Each family's :data:`STRUCTURAL_KEYS`, from its resolved config, built once per process (the
+    report asks :func:`family_of` for every committed run)."""
+    from mbrl_lib.configs import load_config
+
+    return tuple((f, _structure(load_config(name, overrides).to_dict())) for f, (name, overrides) in sorted(FAMILIES.items()))
 
 
 def _config_chain(name: str) -> list[str]:
