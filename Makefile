@@ -45,11 +45,13 @@ book: $(STAMP)
 # (MBRL_NUM_THREADS for the notebooks' kernels).
 XDIST := -n 2 --dist loadfile --no-loadscope-reorder
 PYTEST := MBRL_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(VENV)/bin/pytest -q -p no:cacheprovider
-# Chapter 01 is left out of the lax run: the strict run below checks every one of its outputs.
-# The others longest first; a notebook not named here still runs (appended at the end).
-STRICT_NOTEBOOK := notebooks/01_simulation_lemma.ipynb
-LONGEST_FIRST := $(patsubst %,notebooks/%.ipynb,06_mbpo 04_ablations 08_beyond 03_mpc 05_cem 02_dynamics_models 07_results 00_getting_started)
-LAX_NOTEBOOKS := $(LONGEST_FIRST) $(filter-out $(LONGEST_FIRST) $(STRICT_NOTEBOOK),$(sort $(wildcard notebooks/*.ipynb)))
+# Every notebook runs under --nbval-lax, in one session with the unit tests and the docstrings'
+# examples. Chapter 01 is checked strictly all the same: every code cell of it carries the tag
+# nbval-check-output (or nbval-ignore-output, as --nbval would honour), which --nbval-lax compares
+# exactly as --nbval does (tests/test_notebooks_meta.py holds every cell to one of the two).
+# The notebooks are listed longest first; a notebook not named here still runs (appended at the end).
+LONGEST_FIRST := $(patsubst %,notebooks/%.ipynb,06_mbpo 04_ablations 05_cem 08_beyond 03_mpc 07_results 02_dynamics_models 01_simulation_lemma 00_getting_started)
+LAX_NOTEBOOKS := $(LONGEST_FIRST) $(filter-out $(LONGEST_FIRST),$(sort $(wildcard notebooks/*.ipynb)))
 RUFF := $(VENV)/bin/ruff check mbrl_lib tests benchmarks book/media notebooks
 SLOW_TESTS := tests/test_packaging.py tests/test_one_writer.py tests/test_robustness.py tests/test_sweep.py
 
@@ -62,15 +64,12 @@ test: $(STAMP)
 	$(MAKE) --no-print-directory -j2 --output-sync=target test-checks test-book
 	$(MAKE) --no-print-directory test-browser
 
-# The unit tests and the notebooks in one two-worker session, so that neither core waits for the
-# other stage; then the strict run of chapter 01 beside the docstrings' examples.
+# The unit tests, the notebooks and the docstrings' examples in one two-worker session, so that
+# neither core waits for the other stage.
 test-checks: $(STAMP)
 	$(RUFF)
-	$(PYTEST) $(XDIST) --nbval-lax --nbval-cell-timeout=600 \
-	  $(firstword $(LAX_NOTEBOOKS)) $(SLOW_TESTS) $(wordlist 2,99,$(LAX_NOTEBOOKS)) tests
-	@# the theory chapter is deterministic numpy: every one of its outputs must match; and the
-	@# docstrings' examples run as written
-	$(PYTEST) $(XDIST) --nbval $(STRICT_NOTEBOOK) --doctest-modules mbrl_lib
+	$(PYTEST) $(XDIST) --nbval-lax --nbval-cell-timeout=600 --doctest-modules \
+	  $(firstword $(LAX_NOTEBOOKS)) $(SLOW_TESTS) $(wordlist 2,99,$(LAX_NOTEBOOKS)) tests mbrl_lib
 
 # The inner loop: ruff and the unit tests that are not marked slow (no notebooks, no book).
 test-fast: $(STAMP)
@@ -84,9 +83,8 @@ test-unit: $(STAMP)
 	$(PYTEST) --doctest-modules mbrl_lib
 
 test-notebooks: $(STAMP)
+	@# chapter 01's cells all carry nbval-check-output: compared as strictly as --nbval would
 	$(PYTEST) $(XDIST) --nbval-lax --nbval-cell-timeout=600 $(LAX_NOTEBOOKS)
-	@# the theory chapter is deterministic numpy: every one of its outputs must match
-	$(PYTEST) --nbval $(STRICT_NOTEBOOK)
 
 test-book: $(STAMP)
 	rm -rf _build/html _build/.doctrees
@@ -112,11 +110,12 @@ install-chromium:
 	  fi; \
 	fi
 
-# Builds the book (incremental, seconds) and checks every page of the toc in a real browser.
+# Builds the book (incremental, seconds) and checks every page of the toc in a real browser, two
+# pages at a time (two pytest-xdist workers, each with its own Chromium).
 # No pytest cache: a .pytest_cache/README.md in the book root breaks the -W build of test-book.
 test-browser: $(STAMP) install-chromium
 	$(VENV)/bin/jupyter-book build . --path-output . -q
-	MBRL_BROWSER_TESTS=1 CHROMIUM_PATH=$(CHROMIUM_BIN) $(VENV)/bin/pytest -q -p no:cacheprovider tests/browser
+	MBRL_BROWSER_TESTS=1 CHROMIUM_PATH=$(CHROMIUM_BIN) $(VENV)/bin/pytest -q -p no:cacheprovider -n 2 tests/browser
 
 # Refresh the vendored JavaScript for offline reading (book/_vendor/, see the README.md files
 # there) from npm: MathJax, and the Jupyter widget manager with RequireJS.

@@ -161,21 +161,37 @@ def test_glued_text_renders_as_written(nb):
 
 def test_make_test_runs_every_notebook_once_and_chapter_01_strictly():
     # make test names the notebooks itself (longest first, for the two workers): a notebook
-    # added later must still run, and chapter 01 runs strictly, once.
+    # added later must still run, each runs once, in the one session beside the unit tests and
+    # the docstrings' examples.
     if shutil.which("make") is None:
         pytest.skip("make is not installed")
     dry = subprocess.run(["make", "-s", "-n", "test-checks"], cwd=ROOT, capture_output=True, text=True,
                          env={"PATH": "/usr/bin:/bin", "HOME": str(ROOT)}, timeout=60)
     assert dry.returncode == 0, dry.stderr
     runs = [line for line in dry.stdout.replace("\\\n", " ").splitlines() if "pytest" in line]
-    lax = [line for line in runs if "--nbval-lax" in line]
-    strict = [line for line in runs if "--nbval " in line]
-    assert len(lax) == 1 and len(strict) == 1, runs
-    in_lax = re.findall(r"notebooks/(\w+)\.ipynb", lax[0])
-    in_strict = re.findall(r"notebooks/(\w+)\.ipynb", strict[0])
-    assert in_strict == ["01_simulation_lemma"]
-    assert sorted(in_lax + in_strict) == [nb.stem for nb in NOTEBOOKS]   # each once
-    assert "-n 2" in lax[0] and "--dist loadfile" in lax[0]
+    assert len(runs) == 1, runs
+    session = runs[0]
+    assert "--nbval-lax" in session and "--doctest-modules" in session and session.rstrip().endswith("tests mbrl_lib")
+    in_session = re.findall(r"notebooks/(\w+)\.ipynb", session)
+    assert sorted(in_session) == [nb.stem for nb in NOTEBOOKS]   # each once
+    assert "-n 2" in session and "--dist loadfile" in session
+
+
+def test_chapter_01_is_checked_as_strictly_as_nbval_would():
+    # --nbval-lax compares a cell's outputs only where the cell is tagged nbval-check-output;
+    # --nbval compares every cell but those tagged nbval-ignore-output. With every code cell of
+    # chapter 01 carrying one of the two, the lax session checks it exactly as --nbval would.
+    # Ignored: the interactive explorer (its widget state) and the run-time cell, nothing else.
+    nb = ROOT / "notebooks" / "01_simulation_lemma.ipynb"
+    code = [c for c in cells(nb) if c["cell_type"] == "code"]
+    ignored = []
+    for i, c in enumerate(code):
+        tags = set(c["metadata"].get("tags", []))
+        assert len(tags & {"nbval-check-output", "nbval-ignore-output"}) == 1, (
+            f"code cell {i} of {nb.name} needs exactly one of nbval-check-output / nbval-ignore-output: {sorted(tags)}")
+        if "nbval-ignore-output" in tags:
+            ignored.append(source(c).splitlines()[0])
+    assert len(ignored) == 2 and ignored[0].startswith("def explore(") and "How long the chapter took" in ignored[1], ignored
 
 
 @pytest.mark.parametrize("nb", NOTEBOOKS, ids=lambda p: p.stem)

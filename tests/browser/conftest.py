@@ -166,10 +166,20 @@ def phone_context(browser) -> Iterator[object]:
     yield from _window_context(browser, "phone")
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """Clear the screenshots of an earlier browser run, once per run: in the controlling
+    process, before any worker starts (``make test-browser`` runs two pytest-xdist workers,
+    each with its own Chromium; a worker clearing the folder could delete the other's shots).
+    A page dropped from the toc so leaves no stale shot."""
+    if os.environ.get(OPT_IN_VAR) != "1" or hasattr(config, "workerinput"):
+        return
+    SCREENSHOT_DIR.mkdir(parents=True, exist_ok=True)
+    for old in SCREENSHOT_DIR.glob("*.png"):
+        old.unlink()
+
+
 @pytest.fixture(scope="session")
 def screenshot_dir() -> Path:
     """Folder for the full-page screenshots (git-ignored test artifacts)."""
     SCREENSHOT_DIR.mkdir(parents=True, exist_ok=True)
-    for old in SCREENSHOT_DIR.glob("*.png"):  # a page dropped from the toc leaves no stale shot
-        old.unlink()
     return SCREENSHOT_DIR
