@@ -10,7 +10,7 @@ import yaml
 
 from mbrl_lib.campaign.report import write_report
 from mbrl_lib.campaign.reproduce import BEYOND_ASSIGNMENTS, EXPERIMENTS
-from mbrl_lib.campaign.summaries import run_dirs, summarize, unfinished_runs
+from mbrl_lib.campaign.summaries import every_run_finished, run_dirs, summarize, unfinished_runs
 from mbrl_lib.configs import make_config
 from mbrl_lib.data import storage
 from mbrl_lib.experiments.run_folder import (
@@ -271,3 +271,24 @@ def test_the_commands_of_runs_are_listed_collapsed():
         command = json.loads((run / "run_info.json").read_text())["command"]
         assert f"# {label} (finished" in text and f"\n{command}\n" in text
     assert commands_dropdown([]) == ""
+
+
+def test_every_run_finished_reads_the_state_of_the_results_folder(tmp_path):
+    # what the browser test uses to decide whether the book may still speak of runs to come
+    def make(experiment, seed, done, wanted=2):
+        run = tmp_path / experiment / f"seed{seed}"
+        run.mkdir(parents=True)
+        (run / "config.yaml").write_text(f"num_iters: {wanted}\nseed: {seed}\n")
+        rows = "".join(f"{i},0.0\n" for i in range(done))
+        (run / "metrics.csv").write_text("iteration,eval_return\n" + rows)
+
+    for seed in (1, 2, 3):
+        make("a", seed, 2)
+    make("b", 1, 2)
+    make("b", 2, 2)
+    assert every_run_finished(tmp_path, ["a"])
+    assert not every_run_finished(tmp_path, ["a", "b"])          # b's seed 3 is missing
+    make("b", 3, 1)
+    assert not every_run_finished(tmp_path, ["a"])               # b/seed3 is unfinished
+    (tmp_path / "b" / "seed3" / "metrics.csv").write_text("iteration,eval_return\n0,0.0\n1,0.0\n")
+    assert every_run_finished(tmp_path, ["a", "b"])

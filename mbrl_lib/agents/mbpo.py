@@ -66,7 +66,17 @@ def _mean_member_step(
     pred = model.predict_members(obs.unsqueeze(0).expand(num_members, *obs.shape),
                                  act.unsqueeze(0).expand(num_members, *act.shape), sample=sample,
                                  generator=generator)
-    return pred.mean(dim=0)
+    elites = _elites(model)
+    return pred.mean(dim=0) if elites is None else pred[elites].mean(dim=0)
+
+
+def _elites(model: EnsembleModel) -> list[int] | None:
+    """The model's elite members where it has chosen some (``DynamicsModel.set_elites``), None
+    where every member is one (or the model knows no elites)."""
+    elites = getattr(model, "elite_indices", None)
+    if elites is None or len(elites) == int(model.ensemble_size):
+        return None
+    return list(elites)
 
 
 def _random_member_step(
@@ -79,26 +89,36 @@ def _random_member_step(
     of M = ceil(n / E) slots and group e goes through member e: ONE ``predict_members`` call with
     inputs (E, M, ...), about the work of a single model on n rows. Each row's slot is uniform
     over the E * M slots, so its member is uniform over the E members; unused slots (at most
-    E - 1) carry a copy of row 0 and their predictions are dropped.
+    E - 1) carry a copy of row 0 and their predictions are dropped. Where the model has elites
+    (``DynamicsModel.set_elites``), the rows are dealt to the elites only, as MBPO draws a random
+    elite.
     """
     n, obs_dim = obs.shape
     num_members = int(model.ensemble_size)
-    per_member = -(-n // num_members)
-    total = per_member * num_members
+    elites = _elites(model)
+    drawn = num_members if elites is None else len(elites)      # the members rows are dealt to
+    per_member = -(-n // drawn)
+    total = per_member * drawn
     slots = torch.randperm(total, generator=generator, device=obs.device)[:n]  # slot of each row
     source = torch.zeros(total, dtype=torch.long, device=obs.device)
     source[slots] = torch.arange(n, device=obs.device)  # the row feeding each slot
-    pred = model.predict_members(
-        obs[source].reshape(num_members, per_member, obs_dim),
-        act[source].reshape(num_members, per_member, act.shape[-1]),
-        sample=sample,
-        generator=generator,
-    )
+    obs_in = obs[source].reshape(drawn, per_member, obs_dim)
+    act_in = act[source].reshape(drawn, per_member, act.shape[-1])
+    if elites is not None:
+        # every member runs (one batched call); those that are not elites get copies of row 0,
+        # and their predictions are dropped
+        full_obs = obs[:1].expand(num_members * per_member, obs_dim).reshape(num_members, per_member, obs_dim).clone()
+        full_act = act[:1].expand(num_members * per_member, act.shape[-1]).reshape(num_members, per_member, -1).clone()
+        full_obs[elites], full_act[elites] = obs_in, act_in
+        obs_in, act_in = full_obs, full_act
+    pred = model.predict_members(obs_in, act_in, sample=sample, generator=generator)
     if pred.shape != (num_members, per_member, obs_dim):
         raise ValueError(
             f"branch_rollouts: model.predict_members returned shape {tuple(pred.shape)}, expected "
             f"{(num_members, per_member, obs_dim)}"
         )
+    if elites is not None:
+        pred = pred[elites]
     return pred.reshape(total, obs_dim)[slots]
 
 

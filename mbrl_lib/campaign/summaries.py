@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -140,6 +141,29 @@ def unfinished_runs(results: str | Path) -> list[tuple[Path, int, int]]:
         if done < wanted:
             out.append((cfg_path.parent, done, wanted))
     return out
+
+
+def every_run_finished(results: str | Path, experiments: Iterable[str], seeds: Iterable[int] = (1, 2, 3)) -> bool:
+    """Whether nothing is left to run: every experiment (a folder name under ``results``) has a
+    finished run of each seed, and no run folder there is unfinished. The book speaks of results
+    still to come only while this is False.
+
+    >>> every_run_finished("/nonexistent", ["halfcheetah_multi_iter"])
+    False
+    >>> every_run_finished("/nonexistent", [])
+    True
+    """
+    if unfinished_runs(results):
+        return False
+    for experiment in experiments:
+        finished = set()
+        for run in seed_runs(results, experiment):
+            done, wanted = run_progress(run)
+            if wanted and done >= wanted:
+                finished.add(run.name)
+        if not {f"seed{seed}" for seed in seeds} <= finished:
+            return False
+    return True
 
 
 def _loss_at(run: Path, step: int) -> float:

@@ -54,6 +54,9 @@ class TrainResult:
         num_steps: steps actually taken.
         train_size, val_size: rows used for training and held out.
         val_indices: rows of the data held out for validation (None without validation).
+        member_best_val_losses, member_best_steps: with ``early_stopping="member"``, each
+            member's best validation MSE and the step of the weights it was restored to (then
+            ``best_val_loss`` is their mean, ``best_step`` the latest of them).
     """
 
     losses: list[float]
@@ -67,6 +70,8 @@ class TrainResult:
     train_size: int = 0
     val_size: int = 0
     val_indices: np.ndarray | None = None
+    member_best_val_losses: list[float] = field(default_factory=list)
+    member_best_steps: list[int] = field(default_factory=list)
 
     def __len__(self) -> int:
         return len(self.losses)
@@ -211,6 +216,9 @@ class DynamicsModel(nn.Module):
             learn_logvar_bounds=learn_logvar_bounds, generator=gen,
         )
         self.normalizer = Normalizer(obs_dim, act_dim, eps=eps)
+        # The members that rollouts draw from (MBPO's "elites", the best by held-out loss); all
+        # of them until set_elites says otherwise. A buffer, so checkpoints carry it.
+        self.register_buffer("elite_mask", torch.ones(ensemble_size, dtype=torch.bool))
         self.to(torch.device(device))
         self.optimizer = torch.optim.Adam(self.parameters(), lr=learning_rate, weight_decay=weight_decay)
         self._engine = FusedInference(self.ensemble, self.normalizer)
@@ -306,12 +314,50 @@ class DynamicsModel(nn.Module):
         """
         self._engine.invalidate()
 
+    @property
+    def elite_indices(self) -> list[int]:
+        """The members rollouts draw from (every member unless :meth:`set_elites` chose some)."""
+        return [int(i) for i in torch.nonzero(self.elite_mask).flatten()]
+
+    def set_elites(self, indices: Sequence[int] | None) -> None:
+        """Restrict random-member rollouts and ensemble means to these members (None: all).
+
+        Example:
+            >>> m = DynamicsModel(obs_dim=2, act_dim=1, ensemble_size=4, hidden_sizes=(8,), seed=0)
+            >>> m.set_elites([3, 1]); m.elite_indices
+            [1, 3]
+        """
+        mask = torch.zeros(self.ensemble_size, dtype=torch.bool, device=self.elite_mask.device)
+        if indices is None:
+            mask[:] = True
+        else:
+            chosen = sorted({int(i) for i in indices})
+            if not chosen or chosen[0] < 0 or chosen[-1] >= self.ensemble_size:
+                raise ValueError(f"elites must be member indices in [0, {self.ensemble_size}), got {list(indices)}")
+            mask[chosen] = True
+        self.elite_mask.copy_(mask)
+
+    def select_elites(self, num_elites: int, member_losses: Sequence[float]) -> list[int]:
+        """Make the ``num_elites`` members with the lowest held-out losses the elites (MBPO keeps
+        5 of 7 by validation MSE); ties go to the lower index. Returns them, in index order."""
+        num_elites = _check_positive_int("num_elites", num_elites)
+        if num_elites > self.ensemble_size:
+            raise ValueError(f"num_elites={num_elites} exceeds the ensemble's {self.ensemble_size} members")
+        if len(member_losses) != self.ensemble_size:
+            raise ValueError(f"member_losses has {len(member_losses)} entries for {self.ensemble_size} members")
+        order = sorted(range(self.ensemble_size), key=lambda i: (float(member_losses[i]), i))
+        self.set_elites(order[:num_elites])
+        return self.elite_indices
+
     def clear_inference_cache(self) -> None:
         """Free the cached inference weights and scratch buffers (rebuilt on demand)."""
         self._engine.clear()
 
     def load_state_dict(self, state_dict: Mapping[str, Any], strict: bool = True, assign: bool = False):
-        """nn.Module.load_state_dict; also refreshes the cached inference weights."""
+        """nn.Module.load_state_dict; also refreshes the cached inference weights. A state saved
+        before models had elites (no ``elite_mask``) loads with every member an elite."""
+        if "elite_mask" not in state_dict:
+            state_dict = {**state_dict, "elite_mask": torch.ones(self.ensemble_size, dtype=torch.bool)}
         out = super().load_state_dict(state_dict, strict=strict, assign=assign)
         self._engine.invalidate()
         return out
@@ -479,6 +525,9 @@ class DynamicsModel(nn.Module):
         eval_every: int | None = None,
         progress: bool = False,
         epochs: int | None = None,
+        early_stopping: Literal["mean", "member"] = "mean",
+        min_improvement: float = 0.0,
+        val_max_rows: int | None = None,
     ) -> TrainResult:
         """Take ``num_steps`` Adam steps on the ensemble (or ``epochs`` passes over the data).
 
@@ -501,6 +550,14 @@ class DynamicsModel(nn.Module):
             epochs: instead of ``num_steps`` sampled batches, this many passes over the training
                 rows: each pass a fresh permutation (its own per member) cut into batches of
                 ``batch_size``, the last one smaller, so every row is used once per pass.
+            early_stopping: with validation, ``"mean"`` judges and restores the ensemble as a
+                whole (the best mean validation loss); ``"member"`` keeps each member's own best
+                weights, and patience counts evaluations at which no member improved (the MBPO
+                code's rule; members' shared parameters, such as learned log-variance bounds, are
+                those of the last evaluation at which any member improved).
+            min_improvement: an evaluation counts as an improvement only if it lowers the best
+                loss by more than this fraction of it (MBPO: 0.01); 0 takes any decrease.
+            val_max_rows: at most this many rows held out (MBPO: 5,000 of a 20% split).
 
         The normalizer is not refit here: call :meth:`update_normalizer` on the whole
         buffer first (Algorithm 1). Adam's state carries over from previous calls.
@@ -520,6 +577,12 @@ class DynamicsModel(nn.Module):
                 raise ValueError("patience needs a validation split: set val_fraction > 0")
         if eval_every is not None:
             eval_every = _check_positive_int("eval_every", eval_every)
+        if early_stopping not in ("mean", "member"):
+            raise ValueError(f"early_stopping must be 'mean' or 'member', got {early_stopping!r}")
+        if not (isinstance(min_improvement, float | int) and 0.0 <= min_improvement < 1.0):
+            raise ValueError(f"min_improvement must be in [0, 1), got {min_improvement!r}")
+        if val_max_rows is not None:
+            val_max_rows = _check_positive_int("val_max_rows", val_max_rows)
         gen = _torch_generator(generator)
         dev = self.device
 
@@ -528,6 +591,8 @@ class DynamicsModel(nn.Module):
         result = TrainResult(losses=[])
         if val_fraction > 0:
             n_val = int(round(val_fraction * n_all))
+            if val_max_rows is not None:
+                n_val = min(n_val, val_max_rows)
             if n_val < 1 or n_all - n_val < 1:
                 raise ValueError(
                     f"val_fraction={val_fraction} leaves no validation or no training rows of {n_all}"
@@ -551,20 +616,46 @@ class DynamicsModel(nn.Module):
         best_state: dict[str, Tensor] | None = None
         since_best = 0
 
+        member_best: list[float] | None = None        # "member": each member's best loss
+        member_best_steps: list[int] = []
+
+        def improves(new: float, best: float | None) -> bool:
+            return best is None or new < best * (1.0 - min_improvement)
+
         def evaluate(step: int) -> bool:
             """Record a validation point; True if patience ran out."""
-            nonlocal best_state, since_best
+            nonlocal best_state, since_best, member_best
             member = self._val_mse(x_val, y_val)
             mean = float(member.mean())
             result.val_steps.append(step)
             result.val_losses.append(mean)
             result.member_val_losses.append(member.tolist())
-            if result.best_val_loss is None or mean < result.best_val_loss:
-                result.best_val_loss, result.best_step = mean, step
-                best_state = copy.deepcopy(self.ensemble.state_dict())
-                since_best = 0
+            if early_stopping == "mean":
+                improved = improves(mean, result.best_val_loss)
+                if improved:
+                    result.best_val_loss, result.best_step = mean, step
+                    best_state = copy.deepcopy(self.ensemble.state_dict())
             else:
-                since_best += 1
+                losses = member.tolist()
+                if member_best is None:
+                    member_best, member_best_steps[:] = list(losses), [step] * len(losses)
+                    best_state = copy.deepcopy(self.ensemble.state_dict())
+                    improved = True
+                else:
+                    better = [i for i, v in enumerate(losses) if improves(v, member_best[i])]
+                    improved = bool(better)
+                    for name, value in self.ensemble.state_dict().items():
+                        if value.dim() and value.shape[0] == self.ensemble_size:   # per member
+                            best_state[name][better] = value[better]
+                        elif improved:                                           # shared
+                            best_state[name] = value.clone()
+                    for i in better:
+                        member_best[i], member_best_steps[i] = losses[i], step
+                result.member_best_val_losses = list(member_best)
+                result.member_best_steps = list(member_best_steps)
+                result.best_val_loss = float(np.mean(member_best))
+                result.best_step = max(member_best_steps)
+            since_best = 0 if improved else since_best + 1
             return patience is not None and since_best >= patience
 
         if n_val:
@@ -604,7 +695,8 @@ class DynamicsModel(nn.Module):
             self._engine.invalidate()
         result.losses = step_losses[:taken].tolist()
         result.num_steps = taken
-        if n_val and best_state is not None and result.best_step != taken:
+        restore = result.best_step != taken if early_stopping == "mean" else True
+        if n_val and best_state is not None and restore:
             self.ensemble.load_state_dict(best_state)
             self._engine.invalidate()
         return result

@@ -405,6 +405,22 @@ LAUNCH_LINKS_JS = r"""() => [
      .map(() => "the launch menu"),
 ]"""
 
+# Words for results still to come. They may appear only while some run of `mbrl reproduce`
+# (the assignments' experiments and those past them, 3 seeds each) is unfinished or missing.
+PENDING_WORDS = re.compile(r"under way|not committed|so far|not yet", re.IGNORECASE)
+RESULTS_DIR = BOOK_ROOT / "results"
+
+
+@cache
+def every_run_finished() -> bool:
+    """True when `mbrl report` would list every run as finished (each experiment of
+    ``mbrl reproduce --beyond`` at seeds 1 to 3, nothing unfinished under results/)."""
+    from mbrl_lib.campaign.reproduce import BEYOND_ASSIGNMENTS, EXPERIMENTS
+    from mbrl_lib.campaign.summaries import every_run_finished as finished
+
+    return finished(RESULTS_DIR, [e.label for e in (*EXPERIMENTS, *BEYOND_ASSIGNMENTS)])
+
+
 RAW_TABLE_ROW = re.compile(r"^\s*\|.*\|.*\|\s*$|\|\s*:?-{3,}:?\s*\|", re.MULTILINE)
 
 LAYOUT_JS = """() => ({
@@ -667,6 +683,10 @@ def test_page(docname: str, context, base_url: str, html_dir: Path, screenshot_d
     raw_rows = sorted({m.group(0).strip()[:70] for m in RAW_TABLE_ROW.finditer(reader_text)})
     if raw_rows:
         problems.append(f"raw markdown table syntax in the rendered text: {raw_rows[:3]}")
+    if every_run_finished():
+        pending = sorted({m.group(0).lower() for m in PENDING_WORDS.finditer(reader_text)})
+        if pending:
+            problems.append(f"the text speaks of results still to come ({pending}) but every run is finished")
     if "NBVAL" in reader_text:
         problems.append("an NBVAL marker shows in the rendered text (use nbval's cell tags)")
     problems += [f"image without a visible caption: {img}" for img in uncaptioned]
