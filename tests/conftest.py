@@ -12,6 +12,11 @@ import torch  # noqa: E402
 
 torch.set_num_threads(1)
 
+# make test collects the docstrings' examples in the same session (--doctest-modules): the two
+# conftest files would then also be collected as doctest modules, both named "conftest" (an
+# import mismatch). They hold no examples; their plugin role is untouched by this.
+collect_ignore = ["conftest.py", "browser/conftest.py"]
+
 
 def pytest_collection_modifyitems(config, items):
     """Skip tests marked ``gpu`` when no CUDA device is present."""

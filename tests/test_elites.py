@@ -7,11 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from test_mbpo import ACT_DIM, OBS_DIM, ShiftModel, Task
 
 from mbrl_lib.agents import branch_rollouts
 from mbrl_lib.models import DynamicsModel
-
-from test_mbpo import ACT_DIM, OBS_DIM, ShiftModel, Task
 
 
 def _data(n: int = 600, seed: int = 0) -> dict[str, np.ndarray]:
@@ -101,7 +100,7 @@ def test_mean_early_stopping_is_unchanged_by_the_new_options():
     fb = b.train_steps(data, num_steps=200, batch_size=64, generator=0, val_fraction=0.25, eval_every=20,
                        early_stopping="mean", min_improvement=0.0)
     assert fa.losses == fb.losses and fa.best_step == fb.best_step
-    assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))
+    assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values(), strict=True))
 
 
 # ----------------------------------------------------------------------------- rollouts

@@ -6,7 +6,7 @@ real and model data, the second assignment's Problem 6 (rollout length 0 is SAC 
 refit the dynamics model the same way (:mod:`~mbrl_lib.algorithms.model_fit`).
 
 >>> sorted(ALGORITHMS)
-['mbpo', 'mpc']
+['mbpo', 'mbpo_paper', 'mpc']
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 from mbrl_lib.algorithms.base import Algorithm
 from mbrl_lib.algorithms.mbpo import MBPO
+from mbrl_lib.algorithms.mbpo_paper import MBPOPaper
 from mbrl_lib.algorithms.mpc import MPCWithAggregation
 
 if TYPE_CHECKING:
@@ -22,7 +23,7 @@ if TYPE_CHECKING:
 
     from mbrl_lib.configs import ExperimentConfig
 
-ALGORITHMS: dict[str, type[Algorithm]] = {"mpc": MPCWithAggregation, "mbpo": MBPO}
+ALGORITHMS: dict[str, type[Algorithm]] = {"mpc": MPCWithAggregation, "mbpo": MBPO, "mbpo_paper": MBPOPaper}
 """A config's ``algorithm`` -> the class that runs it."""
 
 

@@ -55,6 +55,7 @@ def build_agent(cfg: ExperimentConfig, task, device: torch.device) -> SACAgent:
         backup=cfg.sac_backup,
         alpha=cfg.sac_temperature,
         learn_alpha=cfg.sac_learn_temperature,
+        target_entropy=cfg.sac_target_entropy,
         batch_size=cfg.sac_batch_size,
     )
     return SACAgent(task.obs_dim, task.act_dim, task.act_low, task.act_high, config, device,

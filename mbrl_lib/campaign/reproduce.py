@@ -122,6 +122,13 @@ PETS_DIAGNOSIS: list[Experiment] = [
                _ITERATION_0 + ("mpc_num_action_sequences=200", "cem_num_elites=20")),
 ]
 
+# The standard benchmark: MBPO as its paper runs it on gymnasium's HalfCheetah-v5 to 100,000 real
+# steps, and the paper's model-free baseline, SAC with one update per step, for as many steps.
+MBPO_PAPER: list[Experiment] = [
+    Experiment("halfcheetah_v5_mbpo_paper", "halfcheetah_v5_mbpo_paper"),
+    Experiment("halfcheetah_v5_sac", "halfcheetah_v5_sac"),
+]
+
 BEYOND_ASSIGNMENTS: list[Experiment] = [
     Experiment("halfcheetah_icem", "halfcheetah_icem"),
     _variant("halfcheetah_icem", "mpc_num_action_sequences", 333),
@@ -132,6 +139,7 @@ BEYOND_ASSIGNMENTS: list[Experiment] = [
     Experiment("hopper_cem", "hopper_cem"),
     Experiment("hopper_sac", "hopper_sac"),
     *PETS_DIAGNOSIS,
+    *MBPO_PAPER,
 ]
 
 

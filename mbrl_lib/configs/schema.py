@@ -51,9 +51,12 @@ class ExperimentConfig(_PlannerKeys):
     # --- what to run
     name: str = "experiment"
     """Experiment name, used for the run folder and plot titles."""
-    algorithm: Literal["mpc", "mbpo"] = "mpc"
+    algorithm: Literal["mpc", "mbpo", "mbpo_paper"] = "mpc"
     """``mpc``: Algorithm 1 (fit the model, act with MPC, aggregate). ``mbpo``: SAC trained on real
-    data plus short model rollouts (``mbpo_rollout_length`` 0 is model-free SAC)."""
+    data plus short model rollouts (``mbpo_rollout_length`` 0 is model-free SAC), iteration by
+    iteration as the second assignment runs it. ``mbpo_paper``: MBPO as its paper runs it, step by
+    step (SAC updates after every real step, the model retrained every ``model_train_every``
+    steps, elites, a fixed real share of each batch)."""
     env_id: str = "mbrl_lib/HalfCheetah-v0"
     """A gymnasium id; its batched reward comes from ``mbrl_lib.envs.get_task``."""
     ep_len: int | None = None
@@ -170,6 +173,41 @@ class ExperimentConfig(_PlannerKeys):
     with the actor of that moment); a larger chunk branches ``chunk x mbpo_rollouts_per_update``
     rollouts at once with the actor at the chunk's start (faster, not the reference)."""
 
+    # --- MBPO as its paper runs it (algorithm: mbpo_paper): an iteration is an epoch of
+    # batch_size real steps, one at a time
+    sac_target_entropy: float | None = None
+    """Target entropy of a learned temperature, in nats; ``null`` is -|A| (MBPO's HalfCheetah: -3)."""
+    sac_updates_per_step: int = 40
+    """mbpo_paper: SAC updates after every real environment step (MBPO: 40; SAC alone: 1)."""
+    model_train_every: int = 250
+    """mbpo_paper: real steps between two trainings of the model, each followed by a batch of
+    ``mbpo_rollouts_per_train`` model rollouts."""
+    model_holdout_fraction: float = 0.2
+    """mbpo_paper: share of the real data held out to early-stop the model and choose its elites."""
+    model_holdout_max: int = 5000
+    """mbpo_paper: at most this many rows held out."""
+    model_patience: int = 5
+    """mbpo_paper: the model stops training after this many epochs in which no member's held-out
+    loss improved by more than ``model_min_improvement``; each member keeps its best weights."""
+    model_min_improvement: float = 0.01
+    """mbpo_paper: the relative decrease of a held-out loss that counts as an improvement."""
+    model_max_epochs: int = 200
+    """mbpo_paper: passes over the real data at most per training (a bound the early stop
+    should never reach; MBPO's code has a time bound instead)."""
+    model_num_elites: int | None = None
+    """mbpo_paper: members rollouts draw from, the best by held-out loss (MBPO: 5 of 7); ``null``: all."""
+    mbpo_rollouts_per_train: int = 100_000
+    """mbpo_paper: model rollouts branched from real states after each training of the model."""
+    mbpo_rollout_length_max: int | None = None
+    """mbpo_paper: with ``mbpo_rollout_ramp``, the rollout length grows linearly from
+    ``mbpo_rollout_length`` to this between those epochs (MBPO's schedule); ``null``: constant."""
+    mbpo_rollout_ramp_start: int = 0
+    """mbpo_paper: the epoch (iteration) the rollout length starts to grow at."""
+    mbpo_rollout_ramp_end: int = 1
+    """mbpo_paper: the epoch it reaches ``mbpo_rollout_length_max`` at."""
+    mbpo_model_retain_epochs: int = 1
+    """mbpo_paper: the model buffer holds the rollouts of this many epochs (MBPO: 1)."""
+
     # --- machinery
     device: str = "cpu"
     """Torch device: ``cpu``, ``cuda``, ``cuda:N`` or ``auto`` (CUDA when available)."""
@@ -184,7 +222,8 @@ class ExperimentConfig(_PlannerKeys):
             "num_iters", "num_envs", "ensemble_size", "hidden_size", "train_batch_size",
             "mpc_horizon", "mpc_num_action_sequences", "num_particles", "sac_hidden_size", "sac_num_layers", "sac_num_critics",
             "sac_batch_size", "num_threads", "mbpo_rollouts_per_update", "mbpo_model_buffer_size",
-            "mbpo_rollout_chunk",
+            "mbpo_rollout_chunk", "sac_updates_per_step", "model_train_every", "model_holdout_max",
+            "model_patience", "model_max_epochs", "mbpo_rollouts_per_train", "mbpo_model_retain_epochs",
         ]
         for key in positive:
             if getattr(self, key) < 1:
@@ -210,6 +249,26 @@ class ExperimentConfig(_PlannerKeys):
                 planner.check_config(self)
             except ValueError as err:
                 raise ConfigError(str(err)) from None
+        if not 0.0 < self.model_holdout_fraction < 1.0:
+            raise ConfigError(f"model_holdout_fraction must be in (0, 1), got {self.model_holdout_fraction}")
+        if not 0.0 <= self.model_min_improvement < 1.0:
+            raise ConfigError(f"model_min_improvement must be in [0, 1), got {self.model_min_improvement}")
+        if self.model_num_elites is not None and not 1 <= self.model_num_elites <= self.ensemble_size:
+            raise ConfigError(f"model_num_elites must be in [1, ensemble_size={self.ensemble_size}] or null, "
+                              f"got {self.model_num_elites}")
+        if self.mbpo_rollout_length_max is not None:
+            if self.mbpo_rollout_length_max < self.mbpo_rollout_length:
+                raise ConfigError(f"mbpo_rollout_length_max ({self.mbpo_rollout_length_max}) must be >= "
+                                  f"mbpo_rollout_length ({self.mbpo_rollout_length})")
+            if self.mbpo_rollout_ramp_end <= self.mbpo_rollout_ramp_start:
+                raise ConfigError(f"mbpo_rollout_ramp_end ({self.mbpo_rollout_ramp_end}) must be after "
+                                  f"mbpo_rollout_ramp_start ({self.mbpo_rollout_ramp_start})")
+        if self.algorithm == "mbpo_paper" and self.mbpo_real_ratio is None:
+            raise ConfigError("algorithm mbpo_paper draws a fixed share of real data into every SAC batch: "
+                              "set mbpo_real_ratio (MBPO: 0.05)")
+        if self.algorithm == "mbpo_paper" and self.batch_size % self.model_train_every:
+            raise ConfigError(f"batch_size ({self.batch_size}, the real steps of an epoch) must be a multiple of "
+                              f"model_train_every ({self.model_train_every}) for algorithm mbpo_paper")
         if self.mbpo_real_ratio is not None and not 0.0 <= self.mbpo_real_ratio <= 1.0:
             raise ConfigError(f"mbpo_real_ratio must be in [0, 1], got {self.mbpo_real_ratio}")
         if not 0.0 < self.sac_discount < 1.0:

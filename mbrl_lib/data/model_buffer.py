@@ -89,6 +89,18 @@ class ModelReplayBuffer:
         self._next = (self._next + n) % self.capacity
         self._size = min(self._size + n, self.capacity)
 
+    def resize(self, capacity: int) -> None:
+        """Hold at most ``capacity`` transitions from now on, keeping the newest (MBPO reallocates
+        its model pool so whenever the rollout length, and with it an epoch's rollouts, changes)."""
+        if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity < 1:
+            raise ValueError(f"ModelReplayBuffer.resize: capacity must be a positive int, got {capacity!r}")
+        if int(capacity) == self.capacity:
+            return
+        kept = self.all()
+        fresh = ModelReplayBuffer(self.obs_dim, self.act_dim, int(capacity), self.device, self.dtype)
+        fresh.add(kept)
+        self.__dict__.update(fresh.__dict__)
+
     def sample(
         self, batch_size: int, rng: np.random.Generator | torch.Generator | None = None
     ) -> Batch:

@@ -58,6 +58,12 @@ TINY_MBPO = [
     "num_agent_train_steps_per_iter=5", "num_eval_trajectories=2", "ep_len=25", "num_envs=2",
     "hidden_size=16", "sac_hidden_size=16",
 ]
+TINY_MBPO_PAPER = [
+    "num_iters=2", "initial_batch_size=100", "batch_size=40", "model_train_every=20", "ep_len=25", "num_envs=2",
+    "num_eval_trajectories=2", "ensemble_size=3", "model_num_elites=2", "num_layers=2", "hidden_size=16",
+    "train_batch_size=32", "model_max_epochs=3", "mbpo_rollouts_per_train=30", "sac_updates_per_step=2",
+    "sac_batch_size=32", "sac_hidden_size=16",
+]
 FAMILIES: dict[str, tuple[str, list[str]]] = {
     "model_only_cheetah": ("halfcheetah_0_iter", ["initial_batch_size=200", "num_agent_train_steps_per_iter=20",
                                                   "train_batch_size=32", "ep_len=50"]),
@@ -77,9 +83,12 @@ FAMILIES: dict[str, tuple[str, list[str]]] = {
     "mbpo_k1": ("halfcheetah_mbpo", TINY_MBPO + ["mbpo_rollout_length=1"]),
     "mbpo_k10": ("halfcheetah_mbpo", TINY_MBPO + ["mbpo_rollout_length=10"]),
     "sac_hopper": ("hopper_sac", [c for c in TINY_MBPO if not c.startswith("ep_len")]),
+    "mbpo_paper_cheetah_v5": ("halfcheetah_v5_mbpo_paper", TINY_MBPO_PAPER),
+    "sac_steps_cheetah_v5": ("halfcheetah_v5_sac", TINY_MBPO_PAPER),
 }
 """family -> (shipped config, overrides): every planner, both model heads, the three MBPO
-rollout lengths, SAC alone, and every task the configs use."""
+rollout lengths, SAC alone, MBPO as its paper runs it and its SAC baseline, and every task the
+configs use."""
 
 STRUCTURAL_KEYS = ("algorithm", "env_id", "mpc_strategy", "model_head", "propagation", "evaluates",
                    "mbpo_rollout_length")
@@ -133,7 +142,7 @@ def _structure(values: dict[str, Any]) -> dict[str, Any]:
     """The :data:`STRUCTURAL_KEYS` of a resolved config (as a dict)."""
     out = {k: values.get(k) for k in STRUCTURAL_KEYS if k != "evaluates"}
     out["evaluates"] = int(values.get("num_eval_trajectories") or 0) > 0
-    if out["algorithm"] != "mbpo":
+    if out["algorithm"] not in ("mbpo", "mbpo_paper"):
         out.pop("mbpo_rollout_length")
     else:      # the planner's and propagation's fields do not reach an MBPO run
         for k in ("mpc_strategy", "propagation"):
