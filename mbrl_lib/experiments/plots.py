@@ -9,6 +9,10 @@ import numpy as np
 
 from mbrl_lib.experiments.run_folder import read_metrics
 
+BOOK_STYLE = Path(__file__).with_name("book.mplstyle")
+"""The book's matplotlib style (``plt.style.use(BOOK_STYLE)``): font sizes that stay readable at
+the width of the book's text column, a light grid, one look for every chapter."""
+
 LABELS = {
     "eval_return": "evaluation return (mean over episodes)",
     "dynamics_loss": "dynamics loss (normalized MSE)",
@@ -71,7 +75,7 @@ def plot_runs(
     ax.set_ylabel(LABELS.get(metric, metric))
     ax.set_title(title or f"{LABELS.get(metric, metric)} per {LABELS.get(x, x)}")
     if len(run_dirs) > 1:
-        ax.legend(fontsize=8)
+        ax.legend()
     ax.grid(alpha=0.3)
     return ax
 
@@ -94,7 +98,7 @@ def plot_model_loss(run_dirs: Sequence[str | Path], labels: Sequence[str] | None
     ax.set_ylabel("training loss (MSE on normalized state changes)")
     ax.set_title(title or "Dynamics model training loss")
     if len(run_dirs) > 1:
-        ax.legend(fontsize=8)
+        ax.legend()
     ax.grid(alpha=0.3, which="both")
     return ax
 
