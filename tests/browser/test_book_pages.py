@@ -439,6 +439,65 @@ class TooWideWarning(UserWarning):
     """A table or display equation is wider than the text column (it scrolls sideways)."""
 
 
+class SmallFigureTextWarning(UserWarning):
+    """A chapter's figure is shown so much smaller than it was drawn that its smallest text
+    (the book style's smallest font) falls below 11 px on screen."""
+
+
+# The matplotlib figures of the chapters' cells, as rendered: file, drawn and shown widths.
+FIGURES_JS = r"""() => [...document.querySelectorAll("article.bd-article .cell_output img")]
+  .filter(img => img.naturalWidth > 0 && /\.png(\?|$)/.test(img.getAttribute("src") || ""))
+  .map(img => ({src: img.getAttribute("src"), natural: img.naturalWidth,
+                shown: img.getBoundingClientRect().width}))"""
+MIN_FIGURE_TEXT_PX = 11.0
+
+
+def png_dpi(path: Path) -> float | None:
+    """The resolution a PNG records (its pHYs chunk, in pixels per metre), in dots per inch."""
+    import struct
+
+    data = path.read_bytes()[:4096]
+    i = 8
+    while i + 8 <= len(data):
+        length, kind = struct.unpack(">I", data[i:i + 4])[0], data[i + 4:i + 8]
+        if kind == b"pHYs":
+            per_metre, _, unit = struct.unpack(">IIB", data[i + 8:i + 17])
+            return per_metre * 0.0254 if unit == 1 else None
+        if kind == b"IDAT":
+            return None
+        i += 12 + length
+    return None
+
+
+@cache
+def smallest_style_font_pt() -> float:
+    """The smallest font size of the book's figure style (``mbrl_lib.experiments.plots.BOOK_STYLE``)."""
+    from mbrl_lib.experiments.plots import BOOK_STYLE
+
+    sizes = []
+    for line in BOOK_STYLE.read_text().splitlines():
+        key, _, value = line.partition(":")
+        if key.strip().endswith("size") and "figsize" not in key:
+            sizes.append(float(value.split("#")[0]))
+    return min(sizes)
+
+
+def small_figure_text(figures: list[dict], page_dir: Path) -> list[str]:
+    """Each figure whose smallest text is under 11 px as shown: that text is the style's
+    smallest font (pt) at the PNG's dpi, scaled by shown / drawn width."""
+    out = []
+    for fig in figures:
+        path = (page_dir / unquote(fig["src"])).resolve()
+        dpi = png_dpi(path) if path.is_file() else None
+        if not dpi or not fig["natural"]:
+            continue
+        px = smallest_style_font_pt() / 72 * dpi * fig["shown"] / fig["natural"]
+        if px < MIN_FIGURE_TEXT_PX:
+            out.append(f"figure {path.name}: smallest text {px:.1f} px on screen "
+                       f"(drawn {fig['natural']} px wide, shown {fig['shown']:.0f})")
+    return out
+
+
 def _url_to_page(url: str, base_url: str) -> str | None:
     """``http://127.0.0.1:P/book/setup.html#x`` -> ``book/setup``; None for other sites."""
     if not url.startswith(base_url + "/"):
@@ -618,6 +677,7 @@ def test_page(docname: str, context, base_url: str, html_dir: Path, screenshot_d
         sidebar = page.evaluate(SIDEBAR_JS)
         layout = page.evaluate(LAYOUT_JS)
         too_wide = page.evaluate(TOO_WIDE_JS)
+        figures = page.evaluate(FIGURES_JS)
         bold = page.evaluate(BOLD_JS)
         clipped_math = page.evaluate(CLIPPED_MATH_JS)
         unfitted = page.evaluate(UNFITTED_TABLES_JS)
@@ -711,6 +771,8 @@ def test_page(docname: str, context, base_url: str, html_dir: Path, screenshot_d
 
     for item in too_wide:
         warnings.warn(f"{docname}: {item}", TooWideWarning, stacklevel=1)
+    for item in small_figure_text(figures, html_file.parent):
+        warnings.warn(f"{docname} ({window}): {item}", SmallFigureTextWarning, stacklevel=1)
 
     print(
         f"{docname} ({window}): {elapsed:.2f} s, {math['math']} math, {len(same_site)} internal links"
