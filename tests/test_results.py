@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from mbrl_lib.campaign.report import write_report
+from mbrl_lib.campaign.report import compact_report, write_report
 from mbrl_lib.campaign.reproduce import BEYOND_ASSIGNMENTS, EXPERIMENTS
 from mbrl_lib.campaign.summaries import every_run_finished, run_dirs, summarize, unfinished_runs
 from mbrl_lib.configs import make_config
@@ -292,3 +292,12 @@ def test_every_run_finished_reads_the_state_of_the_results_folder(tmp_path):
     assert not every_run_finished(tmp_path, ["a"])               # b/seed3 is unfinished
     (tmp_path / "b" / "seed3" / "metrics.csv").write_text("iteration,eval_return\n0,0.0\n1,0.0\n")
     assert every_run_finished(tmp_path, ["a", "b"])
+
+
+def test_the_compact_report_has_three_columns_and_the_full_reports_verdicts():
+    compact = compact_report(RESULTS).splitlines()
+    assert compact[0] == "| experiment | final (mean ± sd over seeds) | verdict |"
+    rows = [line.strip("| ").split(" | ") for line in compact[2:]]
+    assert all(len(r) == 3 for r in rows)
+    verdicts = {s.label: s.verdict for s in summarize(RESULTS)}
+    assert {r[0]: r[2] for r in rows} == verdicts

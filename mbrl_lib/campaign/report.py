@@ -71,6 +71,26 @@ def _experiment_one_row(results: str | Path) -> str | None:
             f"{', '.join(map(str, seeds))} | {int(firsts[0]['env_steps'])} | | (no target) |")
 
 
+def _final_text(s) -> str:
+    """The final result of an experiment as the report writes it: mean ± sd of the final
+    returns, or the model's loss at step 500 where that is what is judged."""
+    model_only = all(math.isnan(v) for v in s.final) and s.loss_at_500
+    if model_only or (s.expectation and s.expectation.metric == "loss_at_500"):
+        return "loss at step 500: " + ", ".join(f"{v:.3f}" for v in s.loss_at_500)
+    return mean_spread(s.final)
+
+
+def compact_report(results: str | Path = "results") -> str:
+    """The report's table cut to three columns that a phone's width holds: the experiment, its
+    final result and the verdict (:func:`write_report` has every column)."""
+    summaries = summarize(results)
+    if not summaries:
+        return f"No runs under {results}/ yet."
+    lines = ["| experiment | final (mean ± sd over seeds) | verdict |", "| --- | --- | --- |"]
+    lines += [f"| {s.label} | {_final_text(s)} | {s.verdict} |" for s in summaries]
+    return "\n".join(lines)
+
+
 def write_report(results: str | Path = "results", details: bool = False) -> str:
     """A markdown table of every finished experiment under ``results``.
 
@@ -87,10 +107,7 @@ def write_report(results: str | Path = "results", details: bool = False) -> str:
     ]
     for s in summaries:
         expected = s.expectation.text if s.expectation else ASKED_WITHOUT_A_NUMBER.get(s.experiment, "")
-        final = mean_spread(s.final)
-        model_only = all(math.isnan(v) for v in s.final) and s.loss_at_500
-        if model_only or (s.expectation and s.expectation.metric == "loss_at_500"):
-            final = "loss at step 500: " + ", ".join(f"{v:.3f}" for v in s.loss_at_500)
+        final = _final_text(s)
         lines.append(
             f"| {s.label} | {expected} | {final} | {mean_spread(s.best)} | "
             f"{', '.join(map(str, s.seeds))} | {s.env_steps_text} | {s.wall_text} | {s.verdict} |"
@@ -173,4 +190,4 @@ def commands_dropdown(runs: Iterable[tuple[str, str | Path]], title: str = "The 
     return f"````{{admonition}} {title}\n:class: dropdown\n```text\n{body}\n```\n````\n"
 
 
-__all__ = ["commands_dropdown", "iteration_statistics_table", "unfinished_table", "write_report"]
+__all__ = ["commands_dropdown", "compact_report", "iteration_statistics_table", "unfinished_table", "write_report"]
