@@ -440,8 +440,8 @@ class TooWideWarning(UserWarning):
 
 
 class SmallFigureTextWarning(UserWarning):
-    """A chapter's figure is shown so much smaller than it was drawn that its smallest text
-    (the book style's smallest font) falls below 11 px on screen."""
+    """At a phone's width, a chapter's figure is shown so much smaller than it was drawn that its
+    smallest text (the book style's smallest font) falls below 11 px on screen."""
 
 
 # The matplotlib figures of the chapters' cells, as rendered: file, drawn and shown widths.
@@ -771,8 +771,14 @@ def test_page(docname: str, context, base_url: str, html_dir: Path, screenshot_d
 
     for item in too_wide:
         warnings.warn(f"{docname}: {item}", TooWideWarning, stacklevel=1)
+    # At the desktop width every figure's text must read (a wide figure gets the cell tag
+    # full-width and spans the margin); at a phone's, figures shrink to the column and open at
+    # their own size when tapped, so small text there is reported, not failed (yet).
     for item in small_figure_text(figures, html_file.parent):
-        warnings.warn(f"{docname} ({window}): {item}", SmallFigureTextWarning, stacklevel=1)
+        if window == "desktop":
+            problems.append(f"{item}: give its cell the tag full-width, or draw it narrower")
+        else:
+            warnings.warn(f"{docname} ({window}): {item}", SmallFigureTextWarning, stacklevel=1)
 
     print(
         f"{docname} ({window}): {elapsed:.2f} s, {math['math']} math, {len(same_site)} internal links"
