@@ -16,6 +16,7 @@ model_head: deterministic
 learning_rate: 0.001
 train_batch_size: 512
 num_agent_train_steps_per_iter: 1500
+model_train_epochs: null
 model_bootstrap: false
 mpc_strategy: random
 mpc_horizon: 10
@@ -36,8 +37,8 @@ num_particles: 1
 mpc_warm_start: false
 planning_dtype: float32
 allow_slow_bfloat16: false
-sac_hidden_size: 256
-sac_num_layers: 2
+sac_hidden_size: 128
+sac_num_layers: 3
 sac_learning_rate: 0.0003
 sac_num_critics: 2
 sac_backup: min
@@ -51,6 +52,8 @@ mbpo_rollout_length: 1
 mbpo_rollouts_per_update: 1
 mbpo_real_ratio: null
 mbpo_model_buffer_size: 1000000
+mbpo_rollout_member: mean
+mbpo_rollout_chunk: 1
 device: cpu
 num_threads: 1
 progress: false
