@@ -17,7 +17,7 @@ export OMP_WAIT_POLICY ?= PASSIVE
 help:
 	@echo "make book       build the HTML book into _build/html (creates .venv first if needed)"
 	@echo "make test       everything CI checks: ruff, unit tests and doctests, every notebook under nbval, book build with warnings as errors, browser test"
-	@echo "make test-fast  the inner loop (about a minute): ruff and the unit tests not marked slow"
+	@echo "make test-fast  the inner loop (under 90 s on 2 cores): ruff and the unit tests not marked slow"
 	@echo "make test-browser  every page of the built book in headless Chromium, offline (screenshots in tests/browser/screenshots/)"
 	@echo "make lab        open the notebooks in JupyterLab"
 	@echo "make notebooks  re-execute every notebook in place (commits their outputs)"

@@ -72,6 +72,7 @@ def test_member_early_stopping_restores_each_member_to_its_own_best():
     assert fit.best_val_loss == pytest.approx(np.mean(fit.member_best_val_losses))
 
 
+@pytest.mark.slow  # trains until the early stop (a few thousand steps)
 def test_member_patience_stops_when_no_member_improves_by_the_margin():
     data = _data()
     fit = _model().train_steps(data, num_steps=20_000, batch_size=64, generator=0, val_fraction=0.25,

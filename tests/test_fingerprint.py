@@ -97,6 +97,7 @@ def test_a_config_no_family_takes_has_none():
     assert fp.family_of(cfg) is None
 
 
+@pytest.mark.slow  # a subprocess that imports torch and runs every family's tiny run
 def test_measuring_the_checked_out_commit_in_another_process_gives_the_fingerprint_measured_here():
     code = code_version()
     if not code["git_commit"] or code["git_dirty"] is not False:
@@ -105,6 +106,7 @@ def test_measuring_the_checked_out_commit_in_another_process_gives_the_fingerpri
     assert fp.measure_at_commit(code["git_commit"], [family]) == {family: fp.measure(family)["sha256"]}
 
 
+@pytest.mark.slow  # a subprocess that imports torch and runs every family's tiny run
 def test_a_commit_from_before_the_redesign_is_measured_with_its_own_library():
     # 9456242 predates the moves (no mbrl_lib.configs package): the script must import only what
     # every version of the library has

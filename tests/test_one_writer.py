@@ -97,6 +97,7 @@ def uninterrupted(tmp_path_factory):
 
 
 # --------------------------------------------------------------------------- the lock
+@pytest.mark.slow  # real processes or a run made in a fixture: make test runs it, make test-fast does not
 def test_the_lock_names_its_holder_and_nests_within_a_process(tmp_path):
     folder = tmp_path / "run"
     assert run_lock.holder(folder) is None
@@ -223,6 +224,7 @@ def test_report_and_plot_read_a_locked_run_and_mark_it_under_way(tmp_path, capsy
 
 
 # ------------------------------------------------------------------- storage failures
+@pytest.mark.slow  # real processes or a run made in a fixture: make test runs it, make test-fast does not
 @pytest.mark.parametrize("where", ["buffer", "state", "run_info", "metrics", "plot"])
 def test_a_failed_write_is_one_line_leaves_no_temporary_and_resumes(where, tmp_path, capsys, monkeypatch,
                                                                    uninterrupted):

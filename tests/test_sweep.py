@@ -45,6 +45,7 @@ def test_without_ray_the_message_says_how_to_install_it(tmp_path, monkeypatch):
         run_sweep(specs, engine="ray")
 
 
+@pytest.mark.slow  # real processes or a run made in a fixture: make test runs it, make test-fast does not
 def test_cli_sweep_runs_locally_and_resubmits_as_nothing_to_do(tmp_path, capsys):
     args = ["sweep", "obstacles_1_iter", "--seeds", "1", "--grid", "mpc_horizon=2,3", "--out", str(tmp_path),
             "--set", *TINY]
@@ -99,6 +100,7 @@ def test_a_sweep_on_ray_equals_the_local_one_resumes_skips_and_reports_failures(
     assert f"({failing[1].out})" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # real processes or a run made in a fixture: make test runs it, make test-fast does not
 def test_a_folder_that_a_node_cannot_write_stops_the_sweep_before_any_run(local_ray, tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")
