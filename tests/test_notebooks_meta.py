@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from mbrl_lib.experiments.plots import book_style_smallest_font
+
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 
@@ -213,24 +215,13 @@ def test_each_chapter_states_its_run_time_computed_not_typed(nb):
 SMALL_FONT = re.compile(r"fontsize\s*=\s*(\d+(?:\.\d+)?|[\"'](?:xx-small|x-small|small|smaller)[\"'])")
 
 
-def _smallest_style_font() -> float:
-    from mbrl_lib.experiments.plots import BOOK_STYLE
-
-    sizes = {}
-    for line in BOOK_STYLE.read_text().splitlines():
-        key, _, value = line.partition(":")
-        if key.strip().endswith(("size", "fontsize")) and "figsize" not in key:
-            sizes[key.strip()] = float(value.split("#")[0])
-    return min(sizes.values())
-
-
 @pytest.mark.parametrize("nb", NOTEBOOKS, ids=lambda p: p.stem)
 def test_figures_use_the_book_style_and_no_smaller_text(nb):
     # One look for every chapter: the set-up cell applies the book's style, and no cell asks for
     # text smaller than the style's smallest (about 13 px on screen in a 7-inch figure)
     code = [c for c in cells(nb) if c["cell_type"] == "code"]
     assert "plt.style.use(BOOK_STYLE)" in source(code[0]), f"{nb.name}: the set-up cell applies BOOK_STYLE"
-    smallest = _smallest_style_font()
+    smallest = book_style_smallest_font()
     for i, c in enumerate(code):
         assert "rcParams.update" not in source(c), f"{nb.name} code cell {i}: set the style in book.mplstyle"
         for m in SMALL_FONT.finditer(source(c)):
@@ -241,6 +232,6 @@ def test_figures_use_the_book_style_and_no_smaller_text(nb):
 
 def test_the_librarys_plots_ask_for_no_smaller_text():
     text = (ROOT / "mbrl_lib" / "experiments" / "plots.py").read_text()
-    smallest = _smallest_style_font()
+    smallest = book_style_smallest_font()
     for m in SMALL_FONT.finditer(text):
         assert m.group(1)[0].isdigit() and float(m.group(1)) >= smallest, m.group(0)

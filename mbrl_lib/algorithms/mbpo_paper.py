@@ -46,7 +46,7 @@ from tqdm.auto import tqdm
 from mbrl_lib.agents.mbpo import branch_rollouts, mixed_batch
 from mbrl_lib.algorithms.base import Algorithm, CheckpointView
 from mbrl_lib.algorithms.episodes import evaluate, make_env, metrics_row, model_errors_on
-from mbrl_lib.algorithms.mbpo import build_agent
+from mbrl_lib.algorithms.mbpo import _StochasticActor, build_agent
 from mbrl_lib.algorithms.model_fit import build_model
 from mbrl_lib.algorithms.seeding import stream_seed, torch_generator
 from mbrl_lib.clock import Stopwatch
@@ -196,7 +196,7 @@ class MBPOPaper(Algorithm):
             finally:
                 env.close()
         # -- evaluate the deterministic actor
-        ev = evaluate(cfg, _Actor(agent), it, cfg.progress)
+        ev = evaluate(cfg, _StochasticActor(agent, deterministic=True), it, cfg.progress)
         k = rollout_length(cfg, it)
         one_step, k_step = (model_errors_on(self.model, ev.trajectories, max(k, 1)) if self.model is not None
                             else (float("nan"), float("nan")))
@@ -248,16 +248,6 @@ class MBPOPaper(Algorithm):
     def summary(self, row: dict[str, Any]) -> str:
         return (f"k={row['rollout_length']}: eval_return {row['eval_return']:.2f} +- {row['eval_return_std']:.2f}, "
                 f"env_steps {row['env_steps']}, {row['iter_seconds']:.0f} s")
-
-
-class _Actor:
-    """The SAC actor's mean action, for evaluation."""
-
-    def __init__(self, agent) -> None:
-        self.agent = agent
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        return self.agent.act(obs, deterministic=True)
 
 
 __all__ = ["MBPOPaper", "model_buffer_capacity", "rollout_length"]

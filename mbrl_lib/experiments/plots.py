@@ -13,6 +13,17 @@ BOOK_STYLE = Path(__file__).with_name("book.mplstyle")
 """The book's matplotlib style (``plt.style.use(BOOK_STYLE)``): font sizes that stay readable at
 the width of the book's text column, a light grid, one look for every chapter."""
 
+def book_style_smallest_font() -> float:
+    """The smallest font size (pt) :data:`BOOK_STYLE` sets: the size every figure's smallest text
+    has, which the tests hold chapters to and measure on screen."""
+    sizes = []
+    for line in BOOK_STYLE.read_text().splitlines():
+        key, _, value = line.partition(":")
+        if key.strip().endswith("size") and "figsize" not in key:
+            sizes.append(float(value.split("#")[0]))
+    return min(sizes)
+
+
 LABELS = {
     "eval_return": "evaluation return (mean over episodes)",
     "dynamics_loss": "dynamics loss (normalized MSE)",

@@ -46,6 +46,8 @@ from urllib.parse import unquote, urlsplit
 import pytest
 import yaml
 
+from mbrl_lib.experiments.plots import book_style_smallest_font
+
 BOOK_ROOT = Path(__file__).resolve().parents[2]
 TOC_FILE = BOOK_ROOT / "_toc.yml"
 SOURCE_SUFFIXES = (".md", ".ipynb", ".rst")
@@ -469,19 +471,6 @@ def png_dpi(path: Path) -> float | None:
     return None
 
 
-@cache
-def smallest_style_font_pt() -> float:
-    """The smallest font size of the book's figure style (``mbrl_lib.experiments.plots.BOOK_STYLE``)."""
-    from mbrl_lib.experiments.plots import BOOK_STYLE
-
-    sizes = []
-    for line in BOOK_STYLE.read_text().splitlines():
-        key, _, value = line.partition(":")
-        if key.strip().endswith("size") and "figsize" not in key:
-            sizes.append(float(value.split("#")[0]))
-    return min(sizes)
-
-
 def small_figure_text(figures: list[dict], page_dir: Path) -> list[str]:
     """Each figure whose smallest text is under 11 px as shown: that text is the style's
     smallest font (pt) at the PNG's dpi, scaled by shown / drawn width."""
@@ -491,7 +480,7 @@ def small_figure_text(figures: list[dict], page_dir: Path) -> list[str]:
         dpi = png_dpi(path) if path.is_file() else None
         if not dpi or not fig["natural"]:
             continue
-        px = smallest_style_font_pt() / 72 * dpi * fig["shown"] / fig["natural"]
+        px = book_style_smallest_font() / 72 * dpi * fig["shown"] / fig["natural"]
         if px < MIN_FIGURE_TEXT_PX:
             out.append(f"figure {path.name}: smallest text {px:.1f} px on screen "
                        f"(drawn {fig['natural']} px wide, shown {fig['shown']:.0f})")
