@@ -12,7 +12,7 @@ export PYDEVD_DISABLE_FILE_VALIDATION := 1
 # idle OpenMP threads sleep instead of spinning: spinning threads slow everything else on 2 cores
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: help venv book test test-fast test-checks test-unit test-notebooks test-book test-browser install-chromium vendor-js lab notebooks bench media report clean
+.PHONY: help venv book pdf test test-fast test-checks test-unit test-notebooks test-book test-browser install-chromium vendor-js lab notebooks bench media report clean
 
 help:
 	@echo "make book       build the HTML book into _build/html (creates .venv first if needed)"
@@ -22,6 +22,7 @@ help:
 	@echo "make lab        open the notebooks in JupyterLab"
 	@echo "make notebooks  re-execute every notebook in place (commits their outputs)"
 	@echo "make bench      speed benchmarks (not part of make test)"
+	@echo "make pdf        the book as one PDF, _build/html/mbrl-book.pdf, printed by Chromium from the built HTML (about 2 minutes)"
 	@echo "make media      re-make the book's animations in book/media/ (a few minutes)"
 	@echo "make clean      remove build outputs (keeps .venv; 'make distclean' removes it too)"
 
@@ -52,7 +53,7 @@ PYTEST := MBRL_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(VENV)/bin/pyt
 # The notebooks are listed longest first; a notebook not named here still runs (appended at the end).
 LONGEST_FIRST := $(patsubst %,notebooks/%.ipynb,06_mbpo 04_ablations 05_cem 08_beyond 03_mpc 07_results 02_dynamics_models 01_simulation_lemma 00_getting_started)
 LAX_NOTEBOOKS := $(LONGEST_FIRST) $(filter-out $(LONGEST_FIRST),$(sort $(wildcard notebooks/*.ipynb)))
-RUFF := $(VENV)/bin/ruff check mbrl_lib tests benchmarks book/media notebooks
+RUFF := $(VENV)/bin/ruff check mbrl_lib tests benchmarks book/media book/_ext notebooks
 SLOW_TESTS := tests/test_packaging.py tests/test_one_writer.py tests/test_robustness.py tests/test_sweep.py
 
 # The book build (-W) needs no notebook to run, so it is made beside the checks (each side's
@@ -113,9 +114,17 @@ install-chromium:
 # Builds the book (incremental, seconds) and checks every page of the toc in a real browser, two
 # pages at a time (two pytest-xdist workers, each with its own Chromium).
 # No pytest cache: a .pytest_cache/README.md in the book root breaks the -W build of test-book.
+# The PDF is printed first: the intro links to it, and tests/browser/test_book_pdf.py checks it.
 test-browser: $(STAMP) install-chromium
 	$(VENV)/bin/jupyter-book build . --path-output . -q
+	CHROMIUM_PATH=$(CHROMIUM_BIN) $(VENV)/bin/python book/_ext/book_pdf.py
 	MBRL_BROWSER_TESTS=1 CHROMIUM_PATH=$(CHROMIUM_BIN) $(VENV)/bin/pytest -q -p no:cacheprovider -n 2 tests/browser
+
+# The book as one PDF (book/_ext/book_pdf.py): every page of _toc.yml printed by Chromium, in
+# order, with an outline entry per page, into _build/html/mbrl-book.pdf (the intro links to it).
+pdf: $(STAMP) install-chromium
+	$(VENV)/bin/jupyter-book build . --path-output . -q
+	CHROMIUM_PATH=$(CHROMIUM_BIN) $(VENV)/bin/python book/_ext/book_pdf.py
 
 # Refresh the vendored JavaScript for offline reading (book/_vendor/, see the README.md files
 # there) from npm: MathJax, and the Jupyter widget manager with RequireJS.

@@ -155,6 +155,11 @@ def _alt_text_from_captions(app: Sphinx, doctree: nodes.document, docname: str) 
 def setup(app: Sphinx) -> dict[str, Any]:
     app.connect("config-inited", _configure_repository_buttons)
     app.config.html_static_path.append(str(STATIC_DIR))
+    # The least scale at which a figure's smallest text still reads (mbrl-book.js keeps phone
+    # figures at least this wide); computed from the book's figure style, in one place.
+    from mbrl_lib.experiments.plots import book_figure_least_scale
+
+    app.add_js_file(None, body=f"window.MBRL_FIGURE_LEAST_SCALE = {book_figure_least_scale():.4f};")
     app.add_js_file("mbrl-book.js", loading_method="defer")
     app.add_css_file("mbrl-book.css")
     # After the themes' own handlers, so that the final list of scripts is the one cleaned.

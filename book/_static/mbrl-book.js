@@ -162,7 +162,34 @@ function refitOnLayoutChange(update) {
     return end < 0 ? words : words.slice(0, end + 1);
   }
 
+  // On a phone, a chapter's figure (a matplotlib PNG in the book's style) is not shrunk below
+  // the scale at which its smallest text is 11 px on screen (MBRL_FIGURE_LEAST_SCALE, set by
+  // book/_ext/mbrl_book_theme.py from the style): a wider one keeps that width and scrolls
+  // sideways inside its own box, under a caption that stays in the column. Wider windows show
+  // every figure whole (a wide one spans the margin: the cell tag full-width).
+  const narrow = window.matchMedia("(max-width: 575.98px)");
+  const leastScale = window.MBRL_FIGURE_LEAST_SCALE || 0;
+
+  function keepReadable() {
+    for (const img of document.querySelectorAll("article.bd-article .cell_output img")) {
+      if (!/\.png(\?|$)/.test(img.getAttribute("src") || "") || !img.naturalWidth) continue;
+      let box = img.parentElement.classList.contains("mbrl-figure-scroll") ? img.parentElement : null;
+      if (narrow.matches && leastScale) {
+        if (!box) {
+          box = document.createElement("div");
+          box.className = "mbrl-figure-scroll";
+          img.before(box);
+          box.append(img);
+        }
+        img.style.minWidth = Math.ceil(leastScale * img.naturalWidth) + "px";
+      } else {
+        img.style.minWidth = "";
+      }
+    }
+  }
+
   function update() {
+    keepReadable();
     for (const img of document.querySelectorAll("article.bd-article figure img")) {
       const figure = img.closest("figure");
       const caption = figure.querySelector("figcaption");

@@ -266,14 +266,23 @@ def make_obstacles_gif(seed: int, out: Path, num_sequences: int = 500, num_drawn
 
 
 # ---------------------------------------------------------------------------- cheetah
-def overlay_text(frame: np.ndarray, text: str) -> np.ndarray:
-    """Write ``text`` in the top-left corner of an RGB frame (PIL's built-in font)."""
-    from PIL import Image, ImageDraw
+OVERLAY_FONT_PX = 16
+"""Height of the animations' overlay text as drawn: a 480 px wide animation shrunk to a phone's
+358 px column still shows it at 12 px (the book's figures keep 11 px or more on screen)."""
 
+
+def overlay_text(frame: np.ndarray, text: str, size: int = OVERLAY_FONT_PX) -> np.ndarray:
+    """Write ``text`` on a white band across the top of an RGB frame, in DejaVu Sans (the font
+    matplotlib ships) of ``size`` pixels."""
+    from matplotlib import font_manager
+    from PIL import Image, ImageDraw, ImageFont
+
+    font = ImageFont.truetype(font_manager.findfont("DejaVu Sans"), size)
     img = Image.fromarray(frame)
     draw = ImageDraw.Draw(img)
-    draw.rectangle((0, 0, img.width, 15), fill=(255, 255, 255))
-    draw.text((4, 2), text, fill=(0, 0, 0))
+    band = size + 8
+    draw.rectangle((0, 0, img.width, band), fill=(255, 255, 255))
+    draw.text((6, 3), text, fill=(0, 0, 0), font=font)
     return np.asarray(img)
 
 
@@ -295,7 +304,8 @@ def make_cheetah_gif(seed: int, out: Path, num_steps: int = 300, every: int = 3,
     task, model, loss = model_of_random_data(cfg, random_steps)
 
     policy = build_mpc_policy(cfg, model, task, stream_seed(cfg.seed, 0, "eval"))
-    env = gym.make(cfg.env_id, render_mode="rgb_array", width=320, height=240)
+    # 480 px wide: the overlay's 16 px text stays readable when a phone shows it at 358 px
+    env = gym.make(cfg.env_id, render_mode="rgb_array", width=480, height=360)
     obs, _ = env.reset(seed=stream_seed(cfg.seed, 0, "eval"))
     dt = float(env.unwrapped.dt)  # seconds of physics per action (0.01)
     frames: list[np.ndarray] = []
@@ -306,7 +316,7 @@ def make_cheetah_gif(seed: int, out: Path, num_steps: int = 300, every: int = 3,
         vels.append(info["x_velocity"])
         if t % every == 0:
             # the upper quarter of the tracking camera's view is empty sky: crop it
-            frame = env.render()[60:]
+            frame = env.render()[90:]
             frames.append(overlay_text(frame, f"MPC step {t:3d}   {t * dt:4.2f} s   "
                                                      f"v = {info['x_velocity']:+5.2f} m/s   "
                                                      f"x = {info['x_position']:+5.2f} m"))
@@ -331,7 +341,7 @@ def make_reacher_gif(seed: int, out: Path, every: int = 2) -> dict:
     cfg = load_config("reacher_multi_iter", seed=seed)
     task, model, loss = model_of_random_data(cfg, cfg.initial_batch_size)
     policy = build_mpc_policy(cfg, model, task, stream_seed(cfg.seed, 0, "eval"))
-    env = gym.make(cfg.env_id, render_mode="rgb_array", width=320, height=320)
+    env = gym.make(cfg.env_id, render_mode="rgb_array", width=400, height=400)
     obs, _ = env.reset(seed=stream_seed(cfg.seed, 0, "eval"))
     dt = float(env.unwrapped.dt)  # seconds per action (0.02: two physics steps)
     frames: list[np.ndarray] = []
@@ -343,7 +353,7 @@ def make_reacher_gif(seed: int, out: Path, every: int = 2) -> dict:
         distances.append(info["distance"])
         if t % every == 0:
             frames.append(overlay_text(env.render(), f"MPC step {t:3d}   {t * dt:4.2f} s   "
-                                                     f"distance {info['distance']:.3f} m"))
+                                                     f"distance {info['distance']:.3f} m", size=15))
     env.close()
     gif = out / "reacher_mpc.gif"
     size = save_gif(gif, frames, fps=1.0 / (every * dt), colors=128)

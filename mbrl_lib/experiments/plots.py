@@ -13,15 +13,56 @@ BOOK_STYLE = Path(__file__).with_name("book.mplstyle")
 """The book's matplotlib style (``plt.style.use(BOOK_STYLE)``): font sizes that stay readable at
 the width of the book's text column, a light grid, one look for every chapter."""
 
+METHOD_COLORS = {
+    # planners (chapters 03, 05, 07 and 08)
+    "random shooting": "tab:gray",
+    "CEM, 2 iterations": "tab:orange",
+    "CEM, 4 iterations": "tab:red",
+    "CEM": "tab:red",  # the assignment's CEM, 4 iterations
+    "iCEM": "tab:blue",
+    "MPPI": "tab:green",
+    "PETS-style (Gaussian, TS-inf)": "tab:purple",
+    # the policy learners of chapter 06 (the rollout length k of MBPO)
+    "SAC (k = 0)": "tab:olive",
+    "Dyna-style (k = 1)": "tab:cyan",
+    "MBPO (k = 10)": "tab:brown",
+}
+"""One colour per method, the same in every chapter that draws it (a reader who met CEM in red in
+chapter 05 finds it red in chapter 08). Colours that no method owns (blue, pink, black) are left
+for the other lines of a figure: data, targets, bands."""
+
+MIN_SCREEN_TEXT_PX = 11.0
+"""The smallest text a figure of the book may show on screen, in CSS pixels, at any window
+width (the browser test measures it; the book's script keeps phone figures at least this)."""
+
+
+def _book_style_settings() -> dict[str, str]:
+    """``key: value`` pairs of :data:`BOOK_STYLE`, comments dropped."""
+    settings = {}
+    for line in BOOK_STYLE.read_text().splitlines():
+        key, sep, value = line.split("#")[0].partition(":")
+        if sep:
+            settings[key.strip()] = value.strip()
+    return settings
+
+
 def book_style_smallest_font() -> float:
     """The smallest font size (pt) :data:`BOOK_STYLE` sets: the size every figure's smallest text
     has, which the tests hold chapters to and measure on screen."""
-    sizes = []
-    for line in BOOK_STYLE.read_text().splitlines():
-        key, _, value = line.partition(":")
-        if key.strip().endswith("size") and "figsize" not in key:
-            sizes.append(float(value.split("#")[0]))
-    return min(sizes)
+    return min(float(v) for k, v in _book_style_settings().items()
+               if k.endswith("size") and "figsize" not in k)
+
+
+def book_figure_least_scale() -> float:
+    """The least shown / drawn width at which a figure saved in :data:`BOOK_STYLE` keeps its
+    smallest text at :data:`MIN_SCREEN_TEXT_PX`: that text is ``pt / 72 * savefig.dpi`` pixels
+    tall as drawn (10.5 pt at 100 dpi: 14.6 px, so a figure may shrink to 0.754 of its width).
+
+    >>> round(book_figure_least_scale(), 3)
+    0.754
+    """
+    dpi = float(_book_style_settings()["savefig.dpi"])
+    return MIN_SCREEN_TEXT_PX / (book_style_smallest_font() / 72 * dpi)
 
 
 LABELS = {

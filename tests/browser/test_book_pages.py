@@ -46,7 +46,7 @@ from urllib.parse import unquote, urlsplit
 import pytest
 import yaml
 
-from mbrl_lib.experiments.plots import book_style_smallest_font
+from mbrl_lib.experiments.plots import MIN_SCREEN_TEXT_PX, book_style_smallest_font
 
 BOOK_ROOT = Path(__file__).resolve().parents[2]
 TOC_FILE = BOOK_ROOT / "_toc.yml"
@@ -429,6 +429,7 @@ LAYOUT_JS = """() => ({
   title: (document.querySelector("article h1, main h1") || {textContent: ""}).textContent.trim(),
   scrollWidth: document.documentElement.scrollWidth,
   innerWidth: window.innerWidth,
+  height: document.documentElement.scrollHeight,
 })"""
 
 
@@ -441,9 +442,10 @@ class TooWideWarning(UserWarning):
     """A table or display equation is wider than the text column (it scrolls sideways)."""
 
 
-class SmallFigureTextWarning(UserWarning):
-    """At a phone's width, a chapter's figure is shown so much smaller than it was drawn that its
-    smallest text (the book style's smallest font) falls below 11 px on screen."""
+class PageTooTallWarning(UserWarning):
+    """A page is taller on a phone than the book's target (issue 50: about 20,000 px). Reported,
+    not failed: the prose of chapters 01, 03 and 05 alone is 11,000-13,000 px there, so they
+    meet it only when split into two pages each."""
 
 
 # The matplotlib figures of the chapters' cells, as rendered: file, drawn and shown widths.
@@ -451,7 +453,8 @@ FIGURES_JS = r"""() => [...document.querySelectorAll("article.bd-article .cell_o
   .filter(img => img.naturalWidth > 0 && /\.png(\?|$)/.test(img.getAttribute("src") || ""))
   .map(img => ({src: img.getAttribute("src"), natural: img.naturalWidth,
                 shown: img.getBoundingClientRect().width}))"""
-MIN_FIGURE_TEXT_PX = 11.0
+# The tallest a page may be in a phone's window (390 px wide), before its dropdowns open.
+MAX_PHONE_PAGE_HEIGHT = 20_000
 
 
 def png_dpi(path: Path) -> float | None:
@@ -481,7 +484,7 @@ def small_figure_text(figures: list[dict], page_dir: Path) -> list[str]:
         if not dpi or not fig["natural"]:
             continue
         px = book_style_smallest_font() / 72 * dpi * fig["shown"] / fig["natural"]
-        if px < MIN_FIGURE_TEXT_PX:
+        if px < MIN_SCREEN_TEXT_PX:
             out.append(f"figure {path.name}: smallest text {px:.1f} px on screen "
                        f"(drawn {fig['natural']} px wide, shown {fig['shown']:.0f})")
     return out
@@ -760,17 +763,23 @@ def test_page(docname: str, context, base_url: str, html_dir: Path, screenshot_d
 
     for item in too_wide:
         warnings.warn(f"{docname}: {item}", TooWideWarning, stacklevel=1)
-    # At the desktop width every figure's text must read (a wide figure gets the cell tag
-    # full-width and spans the margin); at a phone's, figures shrink to the column and open at
-    # their own size when tapped, so small text there is reported, not failed (yet).
+    # Every figure's text must read at both widths: at the desktop's a wide figure gets the cell
+    # tag full-width (it spans the margin); at a phone's mbrl-book.js keeps it at least as wide
+    # as its text needs and it scrolls sideways in its own box.
     for item in small_figure_text(figures, html_file.parent):
-        if window == "desktop":
-            problems.append(f"{item}: give its cell the tag full-width, or draw it narrower")
-        else:
-            warnings.warn(f"{docname} ({window}): {item}", SmallFigureTextWarning, stacklevel=1)
+        fix = ("give its cell the tag full-width, or draw it narrower" if window == "desktop"
+               else "mbrl-book.js did not keep it readable (is it in the book's style?)")
+        problems.append(f"{item}: {fix}")
+    if window == "phone" and layout["height"] > MAX_PHONE_PAGE_HEIGHT:
+        warnings.warn(
+            f"{docname}: {layout['height']} px tall on a phone (the target is at most "
+            f"{MAX_PHONE_PAGE_HEIGHT}): put long listings in dropdowns, or split the chapter",
+            PageTooTallWarning, stacklevel=1,
+        )
 
     print(
-        f"{docname} ({window}): {elapsed:.2f} s, {math['math']} math, {len(same_site)} internal links"
+        f"{docname} ({window}): {elapsed:.2f} s, {layout['height']} px tall, {math['math']} math, "
+        f"{len(same_site)} internal links"
     )
     if problems:
         pytest.fail(f"{url}:\n  " + "\n  ".join(problems), pytrace=False)
