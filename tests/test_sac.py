@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import io
 import math
 
@@ -41,6 +42,7 @@ def random_batch(obs_dim: int, act_dim: int, n: int = 64, seed: int = 0, low=-1.
         ({"actor_lr": -1.0}, "actor_lr"),
         ({"alpha": 0.0, "learn_alpha": True}, "alpha"),
         ({"batch_size": 0}, "batch_size"),
+        ({"fused_adam": "yes"}, "fused_adam"),
     ],
 )
 def test_config_rejects_bad_values(kwargs, word):
@@ -273,6 +275,23 @@ def test_same_seed_gives_identical_updates_and_actions():
     assert m0 == m1 and np.array_equal(a0, a1)
     assert all(torch.equal(x, y) for x, y in zip(p0, p1, strict=True))
     assert m0 != m2 and not np.array_equal(a0, a2)
+
+
+def test_fused_adam_takes_the_same_steps_as_the_default_adam():
+    # The fused kernel is a faster path to the same update rule: after ten updates the weights
+    # agree with the default implementation's to float32 rounding (not bit for bit).
+    plain = SACAgent(3, 2, [-1, -1], [1, 1], SMALL, seed=3)
+    fused = SACAgent(3, 2, [-1, -1], [1, 1], dataclasses.replace(SMALL, fused_adam=True), seed=3)
+    assert all(group.get("fused") for group in fused.critic_optimizer.param_groups)
+    for i in range(10):
+        plain.update(random_batch(3, 2, seed=i))
+        fused.update(random_batch(3, 2, seed=i))
+    moved = False
+    for before, x, y in zip(_params(SACAgent(3, 2, [-1, -1], [1, 1], SMALL, seed=3)),
+                            _params(plain), _params(fused), strict=True):
+        torch.testing.assert_close(y, x, rtol=1e-4, atol=1e-5)
+        moved |= not torch.equal(before, x)
+    assert moved  # the comparison is of trained weights, not of the initial ones
 
 
 def test_state_dict_resumes_training_exactly():

@@ -103,6 +103,12 @@ class SACConfig:
     log_std_bounds: tuple[float, float] = (-5.0, 2.0)
     """Range of the actor's log standard deviation (softly enforced with a tanh)."""
 
+    fused_adam: bool = False
+    """Step the three Adam optimizers with PyTorch's fused kernel (``Adam(fused=True)``): the same
+    update rule in one kernel per step instead of several elementwise ops per parameter, faster
+    when the networks are small (benchmarks/bench_sac.py). Its rounding differs from the default
+    implementation's in the last bits, so a run keeps the choice it started with."""
+
     def __post_init__(self) -> None:
         # normalize list inputs (from YAML) to tuples so the frozen dataclass stays hashable
         object.__setattr__(self, "hidden_sizes", tuple(self.hidden_sizes))
@@ -133,6 +139,8 @@ class SACConfig:
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"SACConfig.{name} must be an int >= 1, got {value!r}")
+        if not isinstance(self.fused_adam, bool):
+            raise ValueError(f"SACConfig.fused_adam must be true or false, got {self.fused_adam!r}")
         lo, hi = self.log_std_bounds
         if not lo < hi:
             raise ValueError(f"SACConfig.log_std_bounds must be (low, high) with low < high, got {self.log_std_bounds!r}")
@@ -329,10 +337,11 @@ class SACAgent:
             math.log(config.alpha) if config.alpha > 0 else -math.inf, device=self.device
         ).requires_grad_(config.learn_alpha)
 
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
-        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)
+        adam = {"fused": True} if config.fused_adam else {}
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr, **adam)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr, **adam)
         self.alpha_optimizer = (
-            torch.optim.Adam([self.log_alpha], lr=config.alpha_lr) if config.learn_alpha else None
+            torch.optim.Adam([self.log_alpha], lr=config.alpha_lr, **adam) if config.learn_alpha else None
         )
         self.generator = torch.Generator(device=self.device).manual_seed(self.seed + 1)
 

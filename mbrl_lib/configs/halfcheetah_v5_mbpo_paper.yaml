@@ -48,3 +48,5 @@ sac_backup: min
 sac_learn_temperature: true
 sac_temperature: 1.0
 sac_target_entropy: -3.0
+# the fused Adam kernel: the same update rule, faster (benchmarks/bench_sac.py)
+sac_fused_adam: true

@@ -177,6 +177,9 @@ class ExperimentConfig(_PlannerKeys):
     # batch_size real steps, one at a time
     sac_target_entropy: float | None = None
     """Target entropy of a learned temperature, in nats; ``null`` is -|A| (MBPO's HalfCheetah: -3)."""
+    sac_fused_adam: bool = False
+    """Step SAC's optimizers with PyTorch's fused Adam kernel (the same rule, faster on small
+    networks: benchmarks/bench_sac.py; rounding differs in the last bits from the default)."""
     sac_updates_per_step: int = 40
     """mbpo_paper: SAC updates after every real environment step (MBPO: 40; SAC alone: 1)."""
     model_train_every: int = 250
