@@ -33,7 +33,6 @@ from collections.abc import Callable
 
 import torch
 from torch import nn
-from torch.nn import functional as F
 
 from mbrl_lib.agents.sac import SACAgent, SACConfig, squashed_log_prob
 from mbrl_lib.hardware import cpu_features, cpu_model
