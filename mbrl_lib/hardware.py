@@ -105,6 +105,13 @@ def cpu_gemm_backend() -> str:
     AMX kernels; not measured against oneDNN here). A fixed rule rather than a timing at
     start-up, so that the same seed plans the same actions in every run on one machine.
     ``MBRL_CPU_GEMM=bmm`` or ``=onednn`` overrides it (benchmarks time both).
+
+    The rule was measured on the cheetah's 3-member 2 x 250 ReLU model and does not hold for
+    every shape: on an AVX2 EPYC a PETS-size 5 x (4 x 200) SiLU Gaussian ensemble planned 1.23x
+    faster with ``bmm`` (issue 51). A run with ``planning_kernels: auto`` therefore times its
+    own planning call with each path once, when its model is built, and keeps the fastest for
+    the whole run (:mod:`mbrl_lib.algorithms.planning_kernels`, ``benchmarks/bench_kernel_choice.py``);
+    this rule is what ``planning_kernels: rule`` (the default for now) plans with.
     """
     forced = os.environ.get(CPU_GEMM_ENV, "").strip().lower()
     if forced:

@@ -198,28 +198,32 @@ def test_cem_and_bf16_planning_run(tmp_path, monkeypatch, native):
 
 
 def test_int8_and_auto_planning_run_and_record_their_dtype(tmp_path, monkeypatch):
-    # int8 runs on CPU and says so in run_info; auto times the candidates and records the
-    # choice and the timings; with bf16 not native, auto never picks bf16
-    import mbrl_lib.algorithms.mpc as mpc_loop
+    # int8 runs on CPU and says so in run_info; auto times the candidates on the run's own
+    # planning call and records the choice and the timings; with bf16 not native, auto never
+    # picks bf16
+    import mbrl_lib.algorithms.planning_kernels as kernels
 
-    monkeypatch.setattr(mpc_loop, "native_bf16_matmul", lambda device="cpu": False)
+    monkeypatch.setattr(kernels, "native_bf16_matmul", lambda device="cpu": False)
     rows = run_experiment(tiny(extra=["planning_dtype=int8"]), tmp_path / "int8")
     assert np.isfinite(rows[0]["eval_return"])
     int8_planning = json.loads((tmp_path / "int8" / "run_info.json").read_text())["planning"]
     assert (int8_planning["dtype"], int8_planning["cpu_gemm"]) == ("int8", "int8")
+    assert int8_planning["kernels"]["how"] == "rule"
     run_experiment(tiny(extra=["planning_dtype=auto"]), tmp_path / "auto")
     planning = json.loads((tmp_path / "auto" / "run_info.json").read_text())["planning"]
-    timings = planning["dtype_ms_per_model_call"]
-    assert set(timings) == {"float32", "int8"} and all(t > 0 for t in timings.values())
-    assert planning["dtype"] == min(timings, key=timings.get)
+    timings = planning["kernels"]["timings_ms"]
+    # planning_kernels: rule fixes the float32 kernels, so float32 is timed once, beside int8
+    from mbrl_lib.hardware import cpu_gemm_backend
+
+    assert set(timings) == {cpu_gemm_backend(), "int8"} and all(t > 0 for t in timings.values())
+    assert planning["kernels"]["how"] == "timed"
+    assert planning["kernels"]["chosen"] == min(timings, key=timings.get)
+    assert planning["dtype"] == ("int8" if planning["kernels"]["chosen"] == "int8" else "float32")
     # each segment keeps its own choice, and the report lists every dtype a run planned in
     from mbrl_lib.campaign.summaries import _planning_dtypes
 
     info = json.loads((tmp_path / "auto" / "run_info.json").read_text())
     assert [s["planning_dtype"] for s in info["segments"]] == [planning["dtype"]]
-    # the float32 kernels this CPU was given (oneDNN on AMD CPUs, else bmm)
-    from mbrl_lib.hardware import cpu_gemm_backend
-
     assert info["segments"][0]["cpu_gemm"] == ("int8" if planning["dtype"] == "int8" else cpu_gemm_backend())
     other = "float32" if planning["dtype"] == "int8" else "int8"
     info["segments"].append({**info["segments"][0], "planning_dtype": other})
@@ -228,16 +232,20 @@ def test_int8_and_auto_planning_run_and_record_their_dtype(tmp_path, monkeypatch
     assert _planning_dtypes(tmp_path / "auto", {"planning_dtype": "float32"}) == {"float32"}
 
 
-def test_choose_planning_dtype_restores_the_model_and_int8_refused_off_cpu(monkeypatch):
-    cfg = tiny()
-    model = mpc_loop.build_model(cfg, 4, 2, torch.device("cpu"))
+def test_kernel_choice_restores_the_model_and_int8_refused_off_cpu():
+    cfg = tiny(extra=["planning_dtype=auto", "planning_kernels=auto"])
+    task = mpc_loop.get_task(cfg.env_id)
+    model = mpc_loop.build_model(cfg, task.obs_dim, task.act_dim, torch.device("cpu"))
     model.set_inference_dtype(torch.float32)
-    dtype, timings = mpc_loop.choose_planning_dtype(model, rows=64, rounds=2)
-    # bf16 is a candidate exactly where it is native (AMX or AVX512-BF16); the fastest wins
+    backend = model.inference_backend
+    choice = mpc_loop.kernel_choice(cfg, model, task, rounds=2)
+    # the plain reference path, both fused float32 kernels, int8, and bf16 exactly where it is
+    # native (AMX or AVX512-BF16); the fastest wins
     native = mpc_loop.native_bf16_matmul()
-    assert set(timings) == {"float32", "int8", *(["bfloat16"] if native else [])}
-    assert dtype == mpc_loop._DTYPES[min(timings, key=timings.get)]
-    assert model.inference_dtype == torch.float32
+    onednn = ["onednn"] if torch.backends.mkldnn.is_available() else []
+    assert set(choice.timings_ms) == {"reference", "bmm", *onednn, "int8", *(["bfloat16"] if native else [])}
+    assert choice.name == min(choice.timings_ms, key=choice.timings_ms.get)
+    assert (model.inference_dtype, model.inference_backend) == (torch.float32, backend)
     from mbrl_lib.experiments.preflight import check_planning_dtype
 
     with pytest.raises(ConfigError, match="planning_dtype=int8 runs on CPU only"):

@@ -161,7 +161,7 @@ def test_bad_arguments_name_the_problem():
         reference_next_states(m.ensemble, m.normalizer, *inputs(4), noise=torch.zeros(E, 4, OBS))
     with pytest.raises(ValueError, match="inference_chunk_rows"):
         m.inference_chunk_rows = -1
-    with pytest.raises(ValueError, match="inference_backend must be 'bmm' or 'onednn'"):
+    with pytest.raises(ValueError, match="inference_backend must be 'bmm', 'onednn' or 'reference'"):
         m.inference_backend = "mkl"
 
 

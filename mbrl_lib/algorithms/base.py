@@ -72,6 +72,12 @@ class Algorithm(ABC):
     def advice(self, cfg: ExperimentConfig) -> str:
         """What to try when the run diverges (a sentence)."""
 
+    def inherit_run_info(self, info: dict[str, Any]) -> None:
+        """On a resume, before :meth:`run_info`: take over what the run's earlier segments
+        decided and recorded in ``info`` (run_info.json), e.g. the planning kernels of the MPC
+        loop, so that the run goes on as it started; nothing by default."""
+        return None
+
     def run_info(self) -> dict[str, Any]:
         """What run_info.json records of the algorithm when a segment starts: top-level entries,
         and under ``segment`` the segment's own (the MPC loop: what a planning decision costs

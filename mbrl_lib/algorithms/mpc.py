@@ -14,8 +14,6 @@ budget can also stop a run between the collection of an iteration and its traini
 
 from __future__ import annotations
 
-import statistics
-import time
 import warnings
 from typing import Any
 
@@ -25,6 +23,15 @@ import torch
 from mbrl_lib.algorithms.base import Algorithm, CheckpointView
 from mbrl_lib.algorithms.episodes import evaluate, make_env, metrics_row
 from mbrl_lib.algorithms.model_fit import build_model, fit_dynamics
+from mbrl_lib.algorithms.planning_kernels import (
+    DTYPES,
+    KernelChoice,
+    calls_per_iteration,
+    candidates,
+    choose_kernels,
+    inherit,
+    this_cpu,
+)
 from mbrl_lib.algorithms.seeding import stream_seed, torch_generator
 from mbrl_lib.clock import Stopwatch
 from mbrl_lib.configs import ExperimentConfig
@@ -34,58 +41,43 @@ from mbrl_lib.hardware import cpu_features, native_bf16_matmul
 from mbrl_lib.models import DynamicsModel
 from mbrl_lib.planning import MPCPolicy, build_planner
 
-_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "int8": torch.qint8}
+_DTYPES = DTYPES
 
 
-def choose_planning_dtype(model: DynamicsModel, rows: int, rounds: int = 5) -> tuple[torch.dtype, dict[str, float]]:
-    """The fastest inference dtype for ``model`` on this machine, timed side by side.
+def kernel_choice(cfg: ExperimentConfig, model: DynamicsModel, task, rounds: int = 3) -> KernelChoice:
+    """What the run plans with (:mod:`mbrl_lib.algorithms.planning_kernels`): the rule's or the
+    config's fixed choice, or, where something is left to choose, the fastest candidate for the
+    run's own planner, timed at the episodes it plans at once while collecting (``num_envs``)
+    and evaluating, each weighted by its calls per iteration.
 
-    Candidates: float32, int8 (on CPU) and bfloat16 (only where bf16 matmuls are native).
-    Each predicts ``rows`` random rows per member ``rounds`` times, interleaved, after one
-    warm-up call; the model's own dtype is restored.
-
-    Returns:
-        (dtype, median milliseconds per call by dtype name).
+    The start states come from a reset of the task (a stream of their own); the timed policies
+    draw from their own generators, so the run's random streams are untouched.
     """
-    cands = ["float32"]
-    if model.device.type == "cpu":
-        cands.append("int8")
-    if native_bf16_matmul(model.device.type):
-        cands.append("bfloat16")
-    g = torch.Generator(device=model.device).manual_seed(0)
-    e = model.ensemble_size
-    obs = torch.randn(e, rows, model.obs_dim, generator=g, device=model.device)
-    act = torch.randn(e, rows, model.act_dim, generator=g, device=model.device)
-    before = model.inference_dtype
-    times: dict[str, list[float]] = {c: [] for c in cands}
-    try:
-        for c in cands:
-            model.set_inference_dtype(_DTYPES[c])
-            model.predict_members(obs, act)                 # prepares weights and buffers
-        for _ in range(rounds):
-            for c in cands:
-                model.set_inference_dtype(_DTYPES[c])
-                t0 = time.perf_counter()
-                model.predict_members(obs, act)
-                times[c].append(time.perf_counter() - t0)
-    finally:
-        model.set_inference_dtype(before)
-    med = {c: round(1e3 * statistics.median(v), 3) for c, v in times.items()}
-    return _DTYPES[min(med, key=med.get)], med
+    pairs, fixed = candidates(cfg.planning_kernels, cfg.planning_dtype, model.device)
+    if len(pairs) == 1:
+        return KernelChoice(*pairs[0], how="rule", episodes=cfg.num_envs, cpu=this_cpu(), fixed=fixed)
 
+    def start_states(n: int) -> np.ndarray:
+        env = make_env(cfg, n)
+        try:
+            obs, _ = env.reset(seed=stream_seed(cfg.seed, 0, "kernels"))
+        finally:
+            env.close()
+        return np.asarray(obs, dtype=np.float32)
 
-def planning_inference_dtype(cfg: ExperimentConfig, model: DynamicsModel) -> tuple[torch.dtype, dict[str, float]]:
-    """The dtype ``cfg.planning_dtype`` stands for, and for ``auto`` the timings
-    :func:`choose_planning_dtype` chose it by (empty otherwise)."""
-    if cfg.planning_dtype == "auto":
-        return choose_planning_dtype(model, _rows_per_call(cfg, model))
-    return _DTYPES[cfg.planning_dtype], {}
+    episode_length = cfg.ep_len or task.episode_length
+    collect_calls = calls_per_iteration(cfg.batch_size, cfg.num_envs)
+    n_eval = cfg.num_eval_trajectories
+    eval_parallel = min(cfg.num_envs, n_eval) if n_eval else 0
+    eval_calls = episode_length * calls_per_iteration(n_eval, eval_parallel) if n_eval else 0.0
+    shapes = [(start_states(cfg.num_envs), collect_calls + (eval_calls if eval_parallel == cfg.num_envs else 0.0))]
+    if eval_parallel and eval_parallel != cfg.num_envs:
+        shapes.append((start_states(eval_parallel), eval_calls))
 
+    def make_policy(dtype: torch.dtype) -> MPCPolicy:
+        return build_mpc_policy(cfg, model, task, seed=0, inference_dtype=dtype)
 
-def _rows_per_call(cfg: ExperimentConfig, model: DynamicsModel) -> int:
-    """Rows per member of one model call while planning for one episode."""
-    rollouts = model.ensemble_size if cfg.propagation == "expectation" else cfg.num_particles
-    return max(1, cfg.mpc_num_action_sequences * rollouts // model.ensemble_size)
+    return choose_kernels(model, make_policy, cfg.planning_kernels, cfg.planning_dtype, shapes, rounds)
 
 
 def build_mpc_policy(cfg: ExperimentConfig, model: DynamicsModel, task, seed: int,
@@ -93,10 +85,16 @@ def build_mpc_policy(cfg: ExperimentConfig, model: DynamicsModel, task, seed: in
     """The MPC policy of Algorithm 2 with the configured planner, seeded for this iteration.
 
     ``inference_dtype``: the model's dtype while planning; None: the one ``cfg.planning_dtype``
-    names (``auto`` is timed here; a run times it once, see :class:`MPCWithAggregation`).
+    names (``auto`` is timed here, with :func:`kernel_choice`, which also sets the model's
+    float32 kernels; a run chooses once, see :class:`MPCWithAggregation`).
     """
     if inference_dtype is None:
-        inference_dtype = planning_inference_dtype(cfg, model)[0]
+        if cfg.planning_dtype == "auto":
+            choice = kernel_choice(cfg, model, task)
+            model.inference_backend = choice.backend
+            inference_dtype = DTYPES[choice.dtype]
+        else:
+            inference_dtype = DTYPES[cfg.planning_dtype]
     common = dict(
         num_sequences=cfg.mpc_num_action_sequences,
         horizon=cfg.mpc_horizon,
@@ -134,17 +132,33 @@ class MPCWithAggregation(Algorithm):
         self.cfg = cfg
         self.task = get_task(cfg.env_id)
         self.model = build_model(cfg, self.task.obs_dim, self.task.act_dim, device)
-        # planning_dtype auto: timed once per start of the run (a run continued on another
-        # machine times it again there; run_info's planning entry says what was chosen)
-        self.inference_dtype, self.dtype_timings_ms = planning_inference_dtype(cfg, self.model)
+        # the kernels and dtype it plans with: chosen (timed, where something is left to choose)
+        # at the first run_info(), or inherited from the run's first segment on a resume
+        self.kernels: KernelChoice | None = None
+        self.inference_dtype = torch.float32
         capacity = cfg.initial_batch_size + cfg.batch_size * cfg.num_iters + 10_000
         self.buffer = ReplayBuffer(self.task.obs_dim, self.task.act_dim, capacity)
         self.env_steps, self.losses = 0, []
+
+    def inherit_run_info(self, info: dict[str, Any]) -> None:
+        recorded = info.get("planning", {}).get("kernels")
+        if recorded:        # a seed plans with the kernels it started with, on any CPU
+            self._use_kernels(inherit(recorded))
+
+    def _use_kernels(self, choice: KernelChoice) -> None:
+        self.kernels = choice
+        self.model.inference_backend = choice.backend
+        self.inference_dtype = DTYPES[choice.dtype]
+
+    def _ensure_kernels(self) -> None:
+        if self.kernels is None:
+            self._use_kernels(kernel_choice(self.cfg, self.model, self.task))
 
     def iteration(self, it: int, clock: Stopwatch) -> dict[str, Any]:
         return self.finish(it, self.collect(it), clock)
 
     def collect(self, it: int) -> dict[str, Any]:
+        self._ensure_kernels()
         cfg, model, task = self.cfg, self.model, self.task
         phase = Stopwatch()
         # -- 1. data: random steps first, then steps of the current MPC policy (aggregation)
@@ -180,6 +194,7 @@ class MPCWithAggregation(Algorithm):
                 "train_episodes": len(train), "nonfinite": nonfinite, "seconds": phase.total}
 
     def finish(self, it: int, collected: dict[str, Any], clock: Stopwatch) -> dict[str, Any]:
+        self._ensure_kernels()
         cfg, model, task = self.cfg, self.model, self.task
         # -- 2. fit the normalizer on the whole buffer, then train (warm start from last iteration)
         dyn_loss = fit_dynamics(cfg, model, self.buffer, it, self.losses)
@@ -218,17 +233,16 @@ class MPCWithAggregation(Algorithm):
                 "in a fresh run folder")
 
     def run_info(self) -> dict[str, Any]:
+        self._ensure_kernels()
         planning = planning_cost(self.cfg, self.model, self.task)
-        planning["dtype"] = next(name for name, dt in _DTYPES.items() if dt == self.inference_dtype)
-        # the kernels of the planning dtype here (int8, or oneDNN for float32 on AMD CPUs, else bmm)
+        planning["dtype"] = self.kernels.dtype
+        # the kernels of the planning dtype here (int8, reference, oneDNN or bmm for float32)
         planning["cpu_gemm"] = self.model.inference_kernels(self.inference_dtype)
-        if self.dtype_timings_ms:
-            planning["dtype_ms_per_model_call"] = self.dtype_timings_ms
-        # auto re-times on every start, and the kernels follow the CPU, so a run continued on
-        # another machine may plan otherwise there: each segment keeps its own choice, the
-        # top-level entry the newest one
+        planning["kernels"] = self.kernels.to_dict()
+        # each segment keeps what it planned with (a resume inherits the first segment's choice)
         return {"planning": planning,
-                "segment": {"planning_dtype": planning["dtype"], "cpu_gemm": planning["cpu_gemm"]}}
+                "segment": {"planning_dtype": planning["dtype"], "cpu_gemm": planning["cpu_gemm"],
+                            "kernels": self.kernels.how}}
 
     def summary(self, row: dict[str, Any]) -> str:
         if not np.isnan(row["eval_return"]):
@@ -268,5 +282,4 @@ def planning_cost(cfg: ExperimentConfig, model: DynamicsModel, task) -> dict[str
     }
 
 
-__all__ = ["MPCWithAggregation", "build_mpc_policy", "choose_planning_dtype", "planning_cost",
-           "planning_inference_dtype"]
+__all__ = ["MPCWithAggregation", "build_mpc_policy", "kernel_choice", "planning_cost"]

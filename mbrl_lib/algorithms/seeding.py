@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-STREAMS = {"collect": 0, "eval": 1, "model": 2, "planner": 3, "agent": 4, "init": 5, "branch": 6}
+STREAMS = {"collect": 0, "eval": 1, "model": 2, "planner": 3, "agent": 4, "init": 5, "branch": 6, "kernels": 7}
 """The purposes, each with its own stream in every iteration."""
 
 

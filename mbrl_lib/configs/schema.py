@@ -125,8 +125,15 @@ class ExperimentConfig(_PlannerKeys):
     """Precision of the model forwards inside planning: float32; bfloat16 (fast only with AMX
     or AVX512-BF16); int8 (CPU: int8 weights and dynamically quantized activations in the
     hidden layers, an approximation of about 2% of the predicted change); auto (the fastest
-    of these on this machine, timed for a few model calls when the run starts; recorded in
-    run_info.json under ``planning``). The training of the model is always float32."""
+    of these on this machine for the run's own planning call, timed once when the run's model
+    is first built and kept on resume: :mod:`mbrl_lib.algorithms.planning_kernels`; recorded in
+    run_info.json under ``planning.kernels``). The training of the model is always float32."""
+    planning_kernels: Literal["rule", "auto"] = "rule"
+    """Which float32 kernels plan: ``rule`` (:func:`mbrl_lib.hardware.cpu_gemm_backend`: oneDNN
+    on AMD CPUs with AVX2, else bmm) or ``auto`` (time the run's own planning call once with
+    the plain reference path, bmm and oneDNN -- and int8 and bf16 if ``planning_dtype`` is
+    ``auto`` -- and keep the fastest for the whole run; ``MBRL_CPU_GEMM`` still fixes the
+    kernels). ``rule`` is the default while the campaigns started under it run."""
     allow_slow_bfloat16: bool = False
     """Run ``planning_dtype: bfloat16`` also on a CPU without AMX or AVX512-BF16, where bf16
     matmuls are emulated and planning is many times slower (otherwise such a run is refused)."""

@@ -166,6 +166,8 @@ def _run_locked(cfg: ExperimentConfig, folder: RunFolder, resume: bool, command:
     stopped, rows, signal_name = "error", [], None
     try:
         algorithm = build_algorithm(cfg, device)     # the registry: config's algorithm -> class
+        if resume:
+            algorithm.inherit_run_info(folder.read_info())
         if info := algorithm.run_info():
             folder.update_info(**info)
         rows = run_iterations(cfg, folder, algorithm, checkpoint, budget)

@@ -275,8 +275,9 @@ class DynamicsModel(nn.Module):
 
     @inference_backend.setter
     def inference_backend(self, backend: str) -> None:
-        if backend not in CPU_GEMM_BACKENDS:
-            raise ValueError(f"inference_backend must be 'bmm' or 'onednn', got {backend!r}")
+        # "reference": float32 through the plain reference_next_states (slow, for comparisons)
+        if backend not in (*CPU_GEMM_BACKENDS, "reference"):
+            raise ValueError(f"inference_backend must be 'bmm', 'onednn' or 'reference', got {backend!r}")
         if backend == "onednn" and not torch.backends.mkldnn.is_available():
             raise ValueError("inference_backend 'onednn' needs a torch built with oneDNN (mkldnn)")
         self._engine.backend = backend

@@ -186,7 +186,9 @@ class FusedInference:
         dtype: matmul dtype, one of :data:`INFERENCE_DTYPES`.
         backend: the CPU kernels of float32, ``"bmm"`` or ``"onednn"``
             (:func:`~mbrl_lib.hardware.cpu_gemm_backend` picks it per CPU; bfloat16 and other
-            devices always use ``bmm``, see :meth:`kernels`).
+            devices always use ``bmm``, see :meth:`kernels`), or ``"reference"``: float32
+            through :func:`reference_next_states` itself (the plain path, which
+            :mod:`mbrl_lib.algorithms.planning_kernels` times beside the fused ones).
         chunk_rows: rows per member per pass through all layers on CPU; None = automatic
             (about 16 MB of activations of the widest layer), 0 = everything in one pass.
     """
@@ -262,6 +264,8 @@ class FusedInference:
         dtype = self.dtype if dtype is None else dtype
         if dtype == torch.qint8:
             return "int8"
+        if self.backend == "reference" and dtype == torch.float32:
+            return "reference"
         on_cpu = self.ensemble.layers[0].weight.device.type == "cpu"
         # float32 only: bf16 bmm already runs on oneDNN, and per-member calls only tied it
         # there (1.00x, AVX-512 EPYC, quiet, 2 threads)
@@ -416,7 +420,10 @@ class FusedInference:
     def __call__(self, obs: Tensor, act: Tensor, noise: Tensor | None = None) -> Tensor:
         """obs (E, N, obs_dim), act (E, N, act_dim), float32 on the model's device, noise
         (E, N, obs_dim) or None -> next states (E, N, obs_dim) float32, a fresh tensor;
-        equal to :func:`reference_next_states` within the dtype's tolerance."""
+        equal to :func:`reference_next_states` within the dtype's tolerance (and that function
+        itself for the backend ``"reference"``, a candidate of the planning-kernel choice)."""
+        if self.kernels() == "reference":
+            return reference_next_states(self.ensemble, self.normalizer, obs, act, noise)
         c = self.weights()
         e, n, d = obs.shape
         rows = self.rows_per_pass(e, n, obs.device)

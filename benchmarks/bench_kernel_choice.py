@@ -1,0 +1,117 @@
+"""Planning kernels per model shape: every candidate path timed on each shape's own planning
+call, next to the plain reference path and the machine's fp32 matmul limit, in one run.
+
+Run: ``.venv/bin/python benchmarks/bench_kernel_choice.py`` (``make bench``), about ten minutes at
+one thread; ``--shapes cheetah reacher`` for a subset, ``--episodes 1`` for one column, ``--quick``
+for a smoke run. It times exactly what ``planning_kernels: auto`` times at the start of a run
+(:func:`mbrl_lib.algorithms.planning_kernels.time_planning_calls`, one MPC decision per call for
+each of P episodes), for three shapes:
+
+* ``cheetah``: the homework's 3 x (2 x 250) ReLU deterministic ensemble, random shooting with
+  1,000 sequences over 15 steps (``halfcheetah_multi_iter``);
+* ``pets``: a PETS-size call, a Gaussian ensemble of 5 x (4 x 200) SiLU with TS-inf and 20
+  particles, CEM with 500 sequences over 30 steps and 5 iterations (``halfcheetah_pets`` with
+  those settings);
+* ``reacher``: the second assignment's 7-joint reacher, 3 x (2 x 250) ReLU, random shooting with
+  1,000 sequences over 10 steps (``reacher_ablation``).
+
+For each: the candidates are timed once as a run times them at its start, and the fastest is
+kept; then all are timed again, and the table shows that second timing of every candidate
+(``reference``, ``bmm``, ``onednn``, ``int8``, ``bfloat16`` where native; ms per call), which one
+was kept, how far the kept one is from the best single candidate of the second timing (the
+issue's bound: 3%), the model's GFLOP/s in the kept call (fp32-equivalent FLOPs) as a fraction of
+the fastest fp32 matmul measured in the same run (the ``limit``), and how much slower the rule's
+float32 path (:func:`mbrl_lib.hardware.cpu_gemm_backend`) is than the kept one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+THREADS = 1
+os.environ.setdefault("OMP_NUM_THREADS", str(THREADS))
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_planning import matmul_gflops  # noqa: E402
+
+from mbrl_lib.algorithms import mpc as mpc_loop  # noqa: E402
+from mbrl_lib.algorithms import planning_kernels  # noqa: E402
+from mbrl_lib.experiments import load_config  # noqa: E402
+from mbrl_lib.hardware import cpu_family_model, cpu_features, cpu_gemm_backend, cpu_model  # noqa: E402
+
+SHAPES = {
+    "cheetah": ("halfcheetah_multi_iter", []),
+    "pets": ("halfcheetah_pets", ["hidden_size=200", "num_layers=4", "activation=silu", "num_particles=20",
+                                  "mpc_num_action_sequences=500", "mpc_horizon=30", "cem_num_iters=5"]),
+    "reacher": ("reacher_ablation", []),
+}
+
+
+def limit_gflops(repeats: int) -> float:
+    """The fastest fp32 matmul here: MKL's mm, oneDNN's linear, and oneDNN on a packed weight."""
+    rates = [matmul_gflops(torch.float32, 4096, 256, 256, repeats)]
+    if torch.backends.mkldnn.is_available():
+        rates += [matmul_gflops(torch.float32, 4096, 256, 256, repeats, onednn=True, packed=p) for p in (False, True)]
+    return max(rates)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--shapes", nargs="+", choices=list(SHAPES), default=list(SHAPES))
+    ap.add_argument("--episodes", type=int, nargs="+", default=[1, 10])
+    ap.add_argument("--rounds", type=int, default=3, help="timed calls per candidate (median)")
+    ap.add_argument("--quick", action="store_true", help="one round, a smoke run")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(THREADS)
+    rounds = 1 if args.quick else args.rounds
+    load0 = os.getloadavg()
+    print(f"{cpu_model()} (family/model {cpu_family_model()}) [{' '.join(cpu_features()) or 'no AVX flags'}], "
+          f"torch {torch.__version__}, {THREADS} thread; load average {load0[0]:.2f} at start")
+    limit = limit_gflops(3 if args.quick else 9)
+    print(f"fp32 matmul limit here (fastest of mm / oneDNN / oneDNN packed, 4096x256x256): {limit:.0f} GFLOP/s\n")
+    print("| shape | P | " + " | ".join(["reference", "bmm", "onednn", "int8", "bfloat16"]) +
+          " | kept | kept vs best | kept GFLOP/s (of limit) | rule's path vs kept |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for shape in args.shapes:
+        name, overrides = SHAPES[shape]
+        for p in args.episodes:
+            cfg = load_config(name, overrides=[*overrides, "planning_kernels=auto", "planning_dtype=auto",
+                                               f"num_envs={p}", "progress=false", f"num_threads={THREADS}"], seed=1)
+            task = mpc_loop.get_task(cfg.env_id)
+            model = mpc_loop.build_model(cfg, task.obs_dim, task.act_dim, torch.device("cpu"))
+            pairs, _ = planning_kernels.candidates(cfg.planning_kernels, cfg.planning_dtype, model.device)
+            env = mpc_loop.make_env(cfg, p)
+            obs, _ = env.reset(seed=0)
+            env.close()
+            t0 = time.perf_counter()
+
+            def make_policy(dtype, cfg=cfg, model=model, task=task):
+                return mpc_loop.build_mpc_policy(cfg, model, task, seed=0, inference_dtype=dtype)
+
+            start = np.asarray(obs, np.float32)
+            # what a run does at its start: time the candidates, keep the fastest ...
+            kept_ms = planning_kernels.time_planning_calls(model, make_policy, pairs, start, rounds)
+            kept = min(kept_ms, key=kept_ms.get)
+            # ... and what the run then gets: the candidates timed again, afterwards
+            ms = planning_kernels.time_planning_calls(model, make_policy, pairs, start, rounds)
+            best_single = min(ms.values())
+            gflop = mpc_loop.planning_cost(cfg, model, task)["model_gflop_per_decision"] * p
+            rule = planning_kernels.candidate_name(cpu_gemm_backend(), "float32")
+            cells = [f"{ms[c]:.1f}" if c in ms else "-" for c in ("reference", "bmm", "onednn", "int8", "bfloat16")]
+            print(f"| {shape} | {p} | " + " | ".join(cells) + f" | {kept} | {ms[kept] / best_single - 1:+.1%} | "
+                  f"{gflop / (ms[kept] / 1e3):.0f} ({gflop / (ms[kept] / 1e3) / limit:.0%}) | "
+                  f"{ms[rule] / ms[kept]:.2f}x |  <- {time.perf_counter() - t0:.0f} s", flush=True)
+    print(f"\nload average at end {os.getloadavg()[0]:.2f} (the timings are of one thread; another busy "
+          "process on the two cores slows every candidate alike, the ratios less than the times)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
