@@ -74,11 +74,13 @@ def main(argv: list[str] | None = None) -> int:
     load0 = os.getloadavg()
     print(f"{cpu_model()} (family/model {cpu_family_model()}) [{' '.join(cpu_features()) or 'no AVX flags'}], "
           f"torch {torch.__version__}, {THREADS} thread; load average {load0[0]:.2f} at start")
-    limit = limit_gflops(3 if args.quick else 9)
-    print(f"fp32 matmul limit here (fastest of mm / oneDNN / oneDNN packed, 4096x256x256): {limit:.0f} GFLOP/s\n")
-    print("| shape | P | " + " | ".join(["reference", "bmm", "onednn", "int8", "bfloat16"]) +
-          " | kept | kept vs best | kept GFLOP/s (of limit) | rule's path vs kept |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    # measured before and after the planning calls, the higher kept: a one-thread matmul rate
+    # here moved between 143 and 246 GFLOP/s from one run to the next on a quiet machine
+    repeats = 3 if args.quick else 9
+    limit = limit_gflops(repeats)
+    print(f"fp32 matmul limit here (fastest of mm / oneDNN / oneDNN packed, 4096x256x256): {limit:.0f} GFLOP/s "
+          "(measured again at the end)\n")
+    rows = []
     for shape in args.shapes:
         name, overrides = SHAPES[shape]
         for p in args.episodes:
@@ -105,9 +107,17 @@ def main(argv: list[str] | None = None) -> int:
             gflop = mpc_loop.planning_cost(cfg, model, task)["model_gflop_per_decision"] * p
             rule = planning_kernels.candidate_name(cpu_gemm_backend(), "float32")
             cells = [f"{ms[c]:.1f}" if c in ms else "-" for c in ("reference", "bmm", "onednn", "int8", "bfloat16")]
-            print(f"| {shape} | {p} | " + " | ".join(cells) + f" | {kept} | {ms[kept] / best_single - 1:+.1%} | "
-                  f"{gflop / (ms[kept] / 1e3):.0f} ({gflop / (ms[kept] / 1e3) / limit:.0%}) | "
-                  f"{ms[rule] / ms[kept]:.2f}x |  <- {time.perf_counter() - t0:.0f} s", flush=True)
+            rows.append((shape, p, cells, kept, ms[kept] / best_single - 1, gflop / (ms[kept] / 1e3),
+                         gflop / (min(ms[c] for c in ("bmm", "onednn") if c in ms) / 1e3), ms[rule] / ms[kept]))
+            print(f"  {shape}, {p} episode(s): timed in {time.perf_counter() - t0:.0f} s", flush=True)
+    limit = max(limit, limit_gflops(repeats))
+    print(f"\nfp32 matmul limit, the higher of the two measurements: {limit:.0f} GFLOP/s\n")
+    print("| shape | P | " + " | ".join(["reference", "bmm", "onednn", "int8", "bfloat16"]) +
+          " | kept | kept vs best | kept GFLOP/s (of fp32 limit) | best fp32 fused GFLOP/s (of limit) | rule's path vs kept |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for shape, p, cells, kept, gap, rate, fp32_rate, rule_ratio in rows:
+        print(f"| {shape} | {p} | " + " | ".join(cells) + f" | {kept} | {gap:+.1%} | {rate:.0f} ({rate / limit:.0%}) | "
+              f"{fp32_rate:.0f} ({fp32_rate / limit:.0%}) | {rule_ratio:.2f}x |")
     print(f"\nload average at end {os.getloadavg()[0]:.2f} (the timings are of one thread; another busy "
           "process on the two cores slows every candidate alike, the ratios less than the times)")
     return 0
