@@ -14,9 +14,12 @@ Variants, all timed in one process, interleaved in a new random order each round
   critics as one batched matmul per layer, one actor pass for s and s').
 * ``library, fused Adam``: the same with ``SACConfig(fused_adam=True)`` (one fused kernel per
   optimizer step instead of a handful of elementwise ops per parameter).
+* ``library, oneDNN`` (and with the fused Adam too): ``SACConfig(linear_kernels="onednn")``, every
+  matmul of the actor and the critics, forward and backward, on oneDNN's linear
+  (:mod:`mbrl_lib.agents.onednn_linear`), where torch has oneDNN.
 * ``matmul limit``: the update's matmul FLOPs (forward and backward of every network, counted
-  below) at the rate ``torch.mm`` reaches on a 256 x 256 x 256 product on this machine: no
-  implementation of the same update can beat it.
+  below) at the rate the faster of ``torch.mm`` and oneDNN's linear reaches on a 256 x 256 x 256
+  product on this machine: no implementation of the same update can beat it.
 
 One thread (the lanes of a campaign run one thread each). Shapes: HalfCheetah-v5's 17-dim
 observation and 6-dim action.
@@ -128,15 +131,22 @@ def update_flops() -> float:
 
 
 def mm_rate() -> float:
-    """FLOP/s of torch.mm on a 256 x 256 x 256 product (median of many calls) on this thread."""
+    """FLOP/s of the faster of torch.mm and oneDNN's linear on a 256 x 256 x 256 product (median
+    of many calls) on this thread."""
     a, b = torch.randn(256, 256), torch.randn(256, 256)
-    times = []
-    for _ in range(50):
-        t0 = time.perf_counter()
-        for _ in range(20):
-            torch.mm(a, b)
-        times.append((time.perf_counter() - t0) / 20)
-    return 2 * 256**3 / statistics.median(times)
+    fns = [lambda: torch.mm(a, b)]
+    if torch.backends.mkldnn.is_available():
+        fns.append(lambda: torch.ops.mkldnn._linear_pointwise(a, b, None, "none", [], ""))
+    best = float("inf")
+    for fn in fns:
+        times = []
+        for _ in range(50):
+            t0 = time.perf_counter()
+            for _ in range(20):
+                fn()
+            times.append((time.perf_counter() - t0) / 20)
+        best = min(best, statistics.median(times))
+    return 2 * 256**3 / best
 
 
 def main() -> None:
@@ -150,18 +160,25 @@ def main() -> None:
     plain = PlainSAC()
     library = SACAgent(OBS, ACT, [-1.0] * ACT, [1.0] * ACT, SACConfig(), seed=0)
     fused = SACAgent(OBS, ACT, [-1.0] * ACT, [1.0] * ACT, SACConfig(fused_adam=True), seed=0)
-    seconds = interleaved({
+    variants = {
         "plain": lambda: plain.update(*args),
         "library": lambda: library.update(batch),
         "library, fused Adam": lambda: fused.update(batch),
-    })
+    }
+    if torch.backends.mkldnn.is_available():
+        onednn = SACAgent(OBS, ACT, [-1.0] * ACT, [1.0] * ACT, SACConfig(linear_kernels="onednn"), seed=0)
+        both = SACAgent(OBS, ACT, [-1.0] * ACT, [1.0] * ACT, SACConfig(linear_kernels="onednn", fused_adam=True),
+                        seed=0)
+        variants["library, oneDNN"] = lambda: onednn.update(batch)
+        variants["library, oneDNN, fused"] = lambda: both.update(batch)
+    seconds = interleaved(variants)
     rate = mm_rate()
     limit = update_flops() / rate
     flags = " ".join(cpu_features()) or "no AVX2/AVX-512/AMX flags"
     print(f"{cpu_model()} [{flags}], torch {torch.__version__}, {THREADS} thread; "
           f"load average {load_before[0]:.2f} before, {os.getloadavg()[0]:.2f} after")
     print(f"one SAC update, batch {BATCH}, 2 x {HIDDEN} ReLU, obs {OBS}, act {ACT}: "
-          f"{update_flops() / 1e9:.2f} GFLOP of matmuls; torch.mm 256^3 at {rate / 1e9:.0f} GFLOP/s")
+          f"{update_flops() / 1e9:.2f} GFLOP of matmuls; the faster of torch.mm and oneDNN at 256^3: {rate / 1e9:.0f} GFLOP/s")
     print(f"{'variant':<24}{'ms':>8}{'vs plain':>10}{'of limit':>10}{'h per 4M updates':>18}")
     for name, s in [*seconds.items(), ("matmul limit", limit)]:
         print(f"{name:<24}{s * 1e3:8.2f}{seconds['plain'] / s:9.2f}x{limit / s:9.0%}{s * 4e6 / 3600:18.1f}")

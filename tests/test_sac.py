@@ -43,6 +43,7 @@ def random_batch(obs_dim: int, act_dim: int, n: int = 64, seed: int = 0, low=-1.
         ({"alpha": 0.0, "learn_alpha": True}, "alpha"),
         ({"batch_size": 0}, "batch_size"),
         ({"fused_adam": "yes"}, "fused_adam"),
+        ({"linear_kernels": "mkl"}, "linear_kernels"),
     ],
 )
 def test_config_rejects_bad_values(kwargs, word):
@@ -292,6 +293,38 @@ def test_fused_adam_takes_the_same_steps_as_the_default_adam():
         torch.testing.assert_close(y, x, rtol=1e-4, atol=1e-5)
         moved |= not torch.equal(before, x)
     assert moved  # the comparison is of trained weights, not of the initial ones
+
+
+@pytest.mark.skipif(not torch.backends.mkldnn.is_available(), reason="this torch has no oneDNN")
+def test_onednn_linears_compute_the_same_update_as_torch_kernels():
+    # The oneDNN path is a faster route to the same function: forward and backward of a layer
+    # agree with F.linear, and ten SAC updates give the same weights to float32 rounding.
+    from mbrl_lib.agents.onednn_linear import onednn_linear
+
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(33, 7, generator=g, requires_grad=True)
+    w = torch.randn(5, 7, generator=g, requires_grad=True)
+    b = torch.randn(5, generator=g, requires_grad=True)
+    y_ref = torch.nn.functional.linear(x, w, b)
+    grads_ref = torch.autograd.grad(y_ref.square().sum(), (x, w, b))
+    y = onednn_linear(x, w, b)
+    grads = torch.autograd.grad(y.square().sum(), (x, w, b))
+    torch.testing.assert_close(y, y_ref)
+    for got, want in zip(grads, grads_ref, strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
+
+    plain = SACAgent(3, 2, [-1, -1], [1, 1], SMALL, seed=4)
+    fast = SACAgent(3, 2, [-1, -1], [1, 1], dataclasses.replace(SMALL, linear_kernels="onednn"), seed=4)
+    obs = np.random.default_rng(0).normal(size=(6, 3)).astype(np.float32)
+    np.testing.assert_allclose(fast.act(obs, deterministic=True), plain.act(obs, deterministic=True), atol=1e-6)
+    for i in range(10):
+        m_plain = plain.update(random_batch(3, 2, seed=i))
+        m_fast = fast.update(random_batch(3, 2, seed=i))
+    assert m_fast["critic_loss"] == pytest.approx(m_plain["critic_loss"], rel=1e-4)
+    for x_p, x_f in zip(_params(plain), _params(fast), strict=True):
+        torch.testing.assert_close(x_f, x_p, rtol=1e-4, atol=1e-5)
+    with pytest.raises(ValueError, match="CPU only"):
+        SACAgent(3, 2, [-1, -1], [1, 1], dataclasses.replace(SMALL, linear_kernels="onednn"), device="meta")
 
 
 def test_state_dict_resumes_training_exactly():

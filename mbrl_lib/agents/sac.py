@@ -44,6 +44,7 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
+from mbrl_lib.agents import onednn_linear
 from mbrl_lib.data.batch import FIELDS, Batch
 
 __all__ = ["SACConfig", "QEnsemble", "TanhGaussianActor", "SACAgent", "squashed_log_prob"]
@@ -103,6 +104,13 @@ class SACConfig:
     log_std_bounds: tuple[float, float] = (-5.0, 2.0)
     """Range of the actor's log standard deviation (softly enforced with a tanh)."""
 
+    linear_kernels: str = "torch"
+    """The matmuls of the actor and the critics, forward and backward: ``"torch"`` (PyTorch's
+    own: MKL on CPU, a batched matmul for the fused critics) or ``"onednn"`` (oneDNN's linear,
+    one call per critic, :mod:`mbrl_lib.agents.onednn_linear`; about 2x faster per product on AMD
+    CPUs with AVX-512, where MKL runs its AVX2 code). The same function to float32 rounding;
+    a run keeps the choice it started with."""
+
     fused_adam: bool = False
     """Step the three Adam optimizers with PyTorch's fused kernel (``Adam(fused=True)``): the same
     update rule in one kernel per step instead of several elementwise ops per parameter, faster
@@ -139,6 +147,10 @@ class SACConfig:
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"SACConfig.{name} must be an int >= 1, got {value!r}")
+        if self.linear_kernels not in ("torch", "onednn"):
+            raise ValueError(f"SACConfig.linear_kernels must be 'torch' or 'onednn', got {self.linear_kernels!r}")
+        if self.linear_kernels == "onednn" and not onednn_linear.available():
+            raise ValueError("SACConfig.linear_kernels='onednn' needs a torch built with oneDNN (mkldnn); use 'torch'")
         if not isinstance(self.fused_adam, bool):
             raise ValueError(f"SACConfig.fused_adam must be true or false, got {self.fused_adam!r}")
         lo, hi = self.log_std_bounds
@@ -183,6 +195,7 @@ class QEnsemble(nn.Module):
             _init_uniform_(b, fan_in, generator)
             self.weights.append(nn.Parameter(w))
             self.biases.append(nn.Parameter(b))
+        self.kernels = "torch"   # or "onednn": one oneDNN linear per critic and layer (SACConfig)
 
     def forward(self, x: Tensor, detach_params: bool = False) -> Tensor:
         """Q-values (N, B) of inputs x (B, in_dim) or (N, B, in_dim).
@@ -198,6 +211,8 @@ class QEnsemble(nn.Module):
                 f"got {tuple(x.shape)}"
             )
         last = len(self.weights) - 1
+        if self.kernels == "onednn":
+            return self._forward_onednn(x, detach_params)
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             if detach_params:
                 w, b = w.detach(), b.detach()
@@ -205,6 +220,22 @@ class QEnsemble(nn.Module):
             if i < last:
                 x = F.relu(x, inplace=True)  # in place: baddbmm's backward does not need its output
         return x.squeeze(-1)
+
+    def _forward_onednn(self, x: Tensor, detach_params: bool) -> Tensor:
+        """:meth:`forward` with one oneDNN linear per critic and layer (x is (N, B, in))."""
+        last = len(self.weights) - 1
+        outs = []
+        for e in range(self.num):
+            h = x[e]
+            for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+                we, be = w[e], b[e, 0]
+                if detach_params:
+                    we, be = we.detach(), be.detach()
+                h = onednn_linear.onednn_linear(h, we.t(), be)  # b + h @ w[e]
+                if i < last:
+                    h = F.relu(h)
+            outs.append(h)
+        return torch.stack(outs).squeeze(-1)
 
 
 def squashed_log_prob(mean: Tensor, log_std: Tensor, u: Tensor) -> Tensor:
@@ -244,6 +275,7 @@ class TanhGaussianActor(nn.Module):
             layers += [nn.Linear(fan_in, fan_out), nn.ReLU()]
         layers.append(nn.Linear(sizes[-1], 2 * self.act_dim))
         self.net = nn.Sequential(*layers)
+        self.kernels = "torch"   # or "onednn": the linears on oneDNN (SACConfig.linear_kernels)
         for module in self.net:
             if isinstance(module, nn.Linear):
                 _init_uniform_(module.weight, module.in_features, generator)
@@ -251,7 +283,14 @@ class TanhGaussianActor(nn.Module):
 
     def distribution(self, obs: Tensor) -> tuple[Tensor, Tensor]:
         """Mean and log-std of the pre-squash Gaussian, each (..., act_dim), for obs (..., obs_dim)."""
-        mean, raw = self.net(obs).chunk(2, dim=-1)
+        if self.kernels == "onednn":
+            h = obs.reshape(-1, self.obs_dim)
+            for module in self.net:
+                h = onednn_linear.onednn_linear(h, module.weight, module.bias) if isinstance(module, nn.Linear) else module(h)
+            out = h.reshape(*obs.shape[:-1], 2 * self.act_dim)
+        else:
+            out = self.net(obs)
+        mean, raw = out.chunk(2, dim=-1)
         # soft clamp: keeps gradients alive at the bounds, unlike a hard clamp
         log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (torch.tanh(raw) + 1.0)
         return mean, log_std
@@ -320,6 +359,8 @@ class SACAgent:
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
         self.config = config
         self.device = torch.device(device)
+        if config.linear_kernels == "onednn" and self.device.type != "cpu":
+            raise ValueError(f"SACAgent: linear_kernels='onednn' runs on CPU only, not on {self.device}; use 'torch'")
         self.seed = int(seed)
         self.target_entropy = float(-act_dim if config.target_entropy is None else config.target_entropy)
 
@@ -329,6 +370,7 @@ class SACAgent:
         self.target_critic = QEnsemble(config.num_critics, obs_dim + act_dim, config.hidden_sizes, init_gen)
         self.target_critic.load_state_dict(self.critic.state_dict())  # targets start equal to the critics
         self.target_critic.requires_grad_(False)
+        self.actor.kernels = self.critic.kernels = self.target_critic.kernels = config.linear_kernels
         self.actor.to(self.device)
         self.critic.to(self.device)
         self.target_critic.to(self.device)

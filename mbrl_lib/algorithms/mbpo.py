@@ -58,6 +58,7 @@ def build_agent(cfg: ExperimentConfig, task, device: torch.device) -> SACAgent:
         target_entropy=cfg.sac_target_entropy,
         batch_size=cfg.sac_batch_size,
         fused_adam=cfg.sac_fused_adam,
+        linear_kernels=cfg.sac_linear_kernels,
     )
     return SACAgent(task.obs_dim, task.act_dim, task.act_low, task.act_high, config, device,
                     seed=stream_seed(cfg.seed, 0, "agent"))

@@ -50,3 +50,5 @@ sac_temperature: 1.0
 sac_target_entropy: -3.0
 # the fused Adam kernel: the same update rule, faster (benchmarks/bench_sac.py)
 sac_fused_adam: true
+# SAC's matmuls on oneDNN's linear: the same function, 1.2-1.3x faster per update (bench_sac.py)
+sac_linear_kernels: onednn

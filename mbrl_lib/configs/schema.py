@@ -184,6 +184,10 @@ class ExperimentConfig(_PlannerKeys):
     # batch_size real steps, one at a time
     sac_target_entropy: float | None = None
     """Target entropy of a learned temperature, in nats; ``null`` is -|A| (MBPO's HalfCheetah: -3)."""
+    sac_linear_kernels: Literal["torch", "onednn"] = "torch"
+    """The matmuls of SAC's networks, forward and backward: PyTorch's own, or oneDNN's linear
+    (:mod:`mbrl_lib.agents.onednn_linear`, CPU only; 1.2-1.3x faster per update on the Zen 5 EPYC,
+    benchmarks/bench_sac.py). The same function to float32 rounding."""
     sac_fused_adam: bool = False
     """Step SAC's optimizers with PyTorch's fused Adam kernel (the same rule, faster on small
     networks: benchmarks/bench_sac.py; rounding differs in the last bits from the default)."""
