@@ -53,7 +53,8 @@ function refitOnLayoutChange(update) {
 // Tables wider than the text column. On a phone (below the stylesheet's 576 px breakpoint) such
 // a table reads as cards: one card per row, each cell under its column's name (class
 // "mbrl-cards" and a data-label per cell; mbrl-book.css draws them), if it has a single header
-// row and no merged cells, so that every cell has one column name. Wider windows, and tables
+// row and no merged cells, so that every cell has one column name, and if it is mostly words
+// (a table of numbers stays a table, see mostlyNumbers). Wider windows, and tables
 // that cannot be cards, get a smaller, tighter type (class "mbrl-dense"); one that still does not
 // fit scrolls sideways inside its own box. Checked again when the window is resized (a phone
 // turned sideways) and when a dropdown opens (a table in a closed one has no width yet).
@@ -79,13 +80,25 @@ function refitOnLayoutChange(update) {
 
   const overflows = (box) => box.clientWidth > 0 && box.scrollWidth > box.clientWidth + 2;
 
+  // A table of numbers reads across its rows (a seed's values side by side, one column against
+  // the next), which cards would pull apart into a tall stack: on a phone it stays a table, in
+  // the tighter type, and scrolls sideways. Numbers: cells such as "-289.7 ± 10.9", "1,000",
+  // "12%", "0.98x" or "-"; a table is numeric when at least 60% of its body cells are.
+  const NUMBER = /^[-+−–]?[\d.,]+\s*(%|x|×|s|ms|min|h)?(\s*(±|\+-)\s*[\d.,]+)?(\s*\([^)]*\))?$|^[-–—]$/;
+  function mostlyNumbers(table) {
+    const cells = [...table.tBodies].flatMap((body) => [...body.rows].flatMap((row) => [...row.cells]));
+    if (!cells.length) return false;
+    const numeric = cells.filter((cell) => NUMBER.test(cell.textContent.trim())).length;
+    return numeric >= 0.6 * cells.length;
+  }
+
   function update() {
     for (const box of document.querySelectorAll("article .pst-scrollable-table-container")) {
       const table = box.querySelector(":scope > table");
       if (!table) continue;
       table.classList.remove("mbrl-cards", "mbrl-dense");
       if (!overflows(box)) continue;
-      const names = narrow.matches ? columnNames(table) : null;
+      const names = narrow.matches && !mostlyNumbers(table) ? columnNames(table) : null;
       if (names) {
         label(table, names);
         table.classList.add("mbrl-cards");
