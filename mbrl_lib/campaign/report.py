@@ -14,6 +14,7 @@ from pathlib import Path
 
 import yaml
 
+from mbrl_lib.campaign.book_text import dropdown_markdown
 from mbrl_lib.campaign.expectations import ASKED_WITHOUT_A_NUMBER
 from mbrl_lib.campaign.provenance import provenance_table
 from mbrl_lib.campaign.summaries import (
@@ -186,8 +187,7 @@ def commands_dropdown(runs: Iterable[tuple[str, str | Path]], title: str = "The 
         lines += [f"# {label} ({state})", info.get("command", "(no run_info.json: the command was not recorded)")]
     if not lines:
         return ""
-    body = "\n".join(lines)
-    return f"````{{admonition}} {title}\n:class: dropdown\n```text\n{body}\n```\n````\n"
+    return dropdown_markdown(title, "\n".join(lines))
 
 
 __all__ = ["commands_dropdown", "compact_report", "iteration_statistics_table", "unfinished_table", "write_report"]
