@@ -152,6 +152,22 @@ def _alt_text_from_captions(app: Sphinx, doctree: nodes.document, docname: str) 
                 image["alt"] = text
 
 
+def _refresh_static_files(app: Sphinx, exception: Exception | None) -> None:
+    """Copy the book's own stylesheet and script into the output again after every build.
+
+    Sphinx copies static files only when it writes pages, so an incremental build after an edit
+    of ``book/_static/`` alone (no page outdated) kept serving the old ``mbrl-book.css``."""
+    if exception is not None or app.builder.format != "html":
+        return
+    out = Path(app.outdir) / "_static"
+    if not out.is_dir():
+        return
+    for source in STATIC_DIR.iterdir():
+        target = out / source.name
+        if source.is_file() and (not target.exists() or target.read_bytes() != source.read_bytes()):
+            target.write_bytes(source.read_bytes())
+
+
 def setup(app: Sphinx) -> dict[str, Any]:
     app.connect("config-inited", _configure_repository_buttons)
     app.config.html_static_path.append(str(STATIC_DIR))
@@ -165,4 +181,5 @@ def setup(app: Sphinx) -> dict[str, Any]:
     # After the themes' own handlers, so that the final list of scripts is the one cleaned.
     app.connect("html-page-context", _drop_duplicate_scripts, priority=900)
     app.connect("doctree-resolved", _alt_text_from_captions)
+    app.connect("build-finished", _refresh_static_files)
     return {"parallel_read_safe": True, "parallel_write_safe": True}
