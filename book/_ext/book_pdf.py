@@ -30,7 +30,11 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[2]
 PDF_NAME = "mbrl-book.pdf"
+# Debian's real binary first: the /usr/bin/chromium wrapper script works too but prints a
+# shell warning on every start. CHROMIUM_PATH overrides both. (The browser test uses these too.)
 CHROMIUM_CANDIDATES = ("/usr/lib/chromium/chromium", "/usr/bin/chromium")
+# Flags measured to work headless on this kind of machine (no GPU, root, no network); the
+# last three keep Chromium from calling home, which the browser test's offline check would flag.
 CHROMIUM_ARGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
                  "--no-first-run", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync"]
@@ -93,7 +97,9 @@ def find_chromium() -> str:
                      "or set CHROMIUM_PATH.")
 
 
-class _QuietHandler(SimpleHTTPRequestHandler):
+class QuietHandler(SimpleHTTPRequestHandler):
+    """Static file handler that does not print a log line per request."""
+
     def log_message(self, format: str, *args: object) -> None:
         pass
 
@@ -109,7 +115,7 @@ def print_book(html_dir: Path, out: Path, pages: list[str]) -> list[dict]:
     missing = [p for p in pages if not (html_dir / f"{p}.html").is_file()]
     if missing:
         raise SystemExit(f"error: {html_dir} lacks {missing}: build the book first (`make book`)")
-    server = ThreadingHTTPServer(("127.0.0.1", 0), functools.partial(_QuietHandler, directory=str(html_dir)))
+    server = ThreadingHTTPServer(("127.0.0.1", 0), functools.partial(QuietHandler, directory=str(html_dir)))
     threading.Thread(target=server.serve_forever, daemon=True).start()
     base = f"http://127.0.0.1:{server.server_address[1]}"
     writer = PdfWriter()

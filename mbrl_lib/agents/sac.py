@@ -210,9 +210,9 @@ class QEnsemble(nn.Module):
                 f"QEnsemble.forward: x must have shape (B, {self.in_dim}) or ({self.num}, B, {self.in_dim}), "
                 f"got {tuple(x.shape)}"
             )
-        last = len(self.weights) - 1
         if self.kernels == "onednn":
             return self._forward_onednn(x, detach_params)
+        last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             if detach_params:
                 w, b = w.detach(), b.detach()

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from mbrl_lib.algorithms import planning_kernels
 from mbrl_lib.algorithms.base import Algorithm, CheckpointView
 from mbrl_lib.algorithms.episodes import evaluate, make_env, metrics_row
 from mbrl_lib.algorithms.model_fit import build_model, fit_dynamics
@@ -27,8 +28,6 @@ from mbrl_lib.algorithms.planning_kernels import (
     DTYPES,
     KernelChoice,
     calls_per_iteration,
-    candidates,
-    choose_kernels,
     inherit,
     this_cpu,
 )
@@ -41,8 +40,6 @@ from mbrl_lib.hardware import cpu_features, native_bf16_matmul
 from mbrl_lib.models import DynamicsModel
 from mbrl_lib.planning import MPCPolicy, build_planner
 
-_DTYPES = DTYPES
-
 
 def kernel_choice(cfg: ExperimentConfig, model: DynamicsModel, task, rounds: int = 3) -> KernelChoice:
     """What the run plans with (:mod:`mbrl_lib.algorithms.planning_kernels`): the rule's or the
@@ -53,7 +50,7 @@ def kernel_choice(cfg: ExperimentConfig, model: DynamicsModel, task, rounds: int
     The start states come from a reset of the task (a stream of their own); the timed policies
     draw from their own generators, so the run's random streams are untouched.
     """
-    pairs, fixed = candidates(cfg.planning_kernels, cfg.planning_dtype, model.device)
+    pairs, fixed = planning_kernels.candidates(cfg.planning_kernels, cfg.planning_dtype, model.device)
     if len(pairs) == 1:
         return KernelChoice(*pairs[0], how="rule", episodes=cfg.num_envs, cpu=this_cpu(), fixed=fixed)
 
@@ -77,7 +74,7 @@ def kernel_choice(cfg: ExperimentConfig, model: DynamicsModel, task, rounds: int
     def make_policy(dtype: torch.dtype) -> MPCPolicy:
         return build_mpc_policy(cfg, model, task, seed=0, inference_dtype=dtype)
 
-    return choose_kernels(model, make_policy, cfg.planning_kernels, cfg.planning_dtype, shapes, rounds)
+    return planning_kernels.choose_kernels(model, make_policy, pairs, fixed, shapes, rounds)
 
 
 def build_mpc_policy(cfg: ExperimentConfig, model: DynamicsModel, task, seed: int,

@@ -78,7 +78,7 @@ class KernelChoice:
     @property
     def name(self) -> str:
         """The chosen candidate's name (``bmm``, ``onednn``, ``reference``, ``int8``, ``bfloat16``)."""
-        return self.backend if self.dtype == "float32" else self.dtype
+        return candidate_name(self.backend, self.dtype)
 
     def to_dict(self) -> dict[str, Any]:
         return {**asdict(self), "chosen": self.name}
@@ -106,22 +106,27 @@ def candidates(planning_kernels: str, planning_dtype: str, device: torch.device)
     forced = os.environ.get(CPU_GEMM_ENV, "").strip().lower()
     rule = cpu_gemm_backend()          # raises on a bad MBRL_CPU_GEMM
     if forced:
-        backends, _ = [forced], fixed.append(f"{CPU_GEMM_ENV}={forced}")
+        backends = [forced]
+        fixed.append(f"{CPU_GEMM_ENV}={forced}")
     elif planning_kernels == "auto" and device.type == "cpu":
         backends = [b for b in FLOAT32_PATHS if b != "onednn" or torch.backends.mkldnn.is_available()]
     else:
-        backends, _ = [rule], fixed.append(f"float32 kernels by rule: {rule}")
+        backends = [rule]
+        fixed.append(f"float32 kernels by rule: {rule}")
     if planning_dtype != "auto":
-        dtypes, _ = [planning_dtype], fixed.append(f"planning_dtype={planning_dtype}")
+        dtypes = [planning_dtype]
+        fixed.append(f"planning_dtype={planning_dtype}")
     else:
         dtypes = ["float32", *(["int8"] if device.type == "cpu" else []),
                   *(["bfloat16"] if native_bf16_matmul(device.type) else [])]
     pairs = [(b, "float32") for b in backends] if "float32" in dtypes else []
-    pairs += [(rule if not forced else forced, d) for d in dtypes if d != "float32"]
+    # other dtypes use their own kernels; the backend recorded with them is the float32 one
+    pairs += [(forced or rule, d) for d in dtypes if d != "float32"]
     return pairs, fixed
 
 
 def candidate_name(backend: str, dtype: str) -> str:
+    """A candidate's name: its float32 path, or its dtype (int8 and bf16 have their own kernels)."""
     return backend if dtype == "float32" else dtype
 
 
@@ -155,24 +160,20 @@ def time_planning_calls(model, make_policy: Callable[[torch.dtype], Any], pairs:
     return {candidate_name(*p): round(1e3 * statistics.median(v), 3) for p, v in times.items()}
 
 
-def choose_kernels(model, make_policy: Callable[[torch.dtype], Any], planning_kernels: str,
-                   planning_dtype: str, shapes: list[tuple[np.ndarray, float]], rounds: int = 3) -> KernelChoice:
-    """The fastest candidate for the run's planning calls (see the module docstring).
+def choose_kernels(model, make_policy: Callable[[torch.dtype], Any], pairs: list[tuple[str, str]],
+                   fixed: list[str], shapes: list[tuple[np.ndarray, float]], rounds: int = 3) -> KernelChoice:
+    """The fastest of the candidate ``pairs`` (from :func:`candidates`, at least two) for the
+    run's planning calls (see the module docstring).
 
     Args:
         model: the run's dynamics model (its weights need not be trained: the cost of a call
             depends on shapes, not on values).
         make_policy: builds the run's MPC policy for a planning dtype.
-        planning_kernels, planning_dtype: the config's settings.
+        pairs, fixed: what :func:`candidates` returned.
         shapes: (start states (P, obs_dim), calls per iteration at that P) for each distinct
             number of episodes the run plans at once; the candidate with the least summed time
             per iteration wins.
     """
-    pairs, fixed = candidates(planning_kernels, planning_dtype, model.device)
-    episodes = int(shapes[0][0].shape[0])
-    if len(pairs) == 1:
-        backend, dtype = pairs[0]
-        return KernelChoice(backend, dtype, "rule", episodes=episodes, cpu=this_cpu(), fixed=fixed)
     total: dict[str, float] = {}
     first: dict[str, float] = {}
     for i, (obs, calls) in enumerate(shapes):
@@ -182,7 +183,8 @@ def choose_kernels(model, make_policy: Callable[[torch.dtype], Any], planning_ke
         for name, t in ms.items():
             total[name] = total.get(name, 0.0) + calls * t
     best = min(pairs, key=lambda p: total[candidate_name(*p)])
-    return KernelChoice(best[0], best[1], "timed", timings_ms=first, episodes=episodes, cpu=this_cpu(), fixed=fixed)
+    return KernelChoice(best[0], best[1], "timed", timings_ms=first, episodes=int(shapes[0][0].shape[0]),
+                        cpu=this_cpu(), fixed=fixed)
 
 
 def inherit(recorded: dict[str, Any]) -> KernelChoice:

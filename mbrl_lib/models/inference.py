@@ -422,7 +422,7 @@ class FusedInference:
         (E, N, obs_dim) or None -> next states (E, N, obs_dim) float32, a fresh tensor;
         equal to :func:`reference_next_states` within the dtype's tolerance (and that function
         itself for the backend ``"reference"``, a candidate of the planning-kernel choice)."""
-        if self.kernels() == "reference":
+        if self.backend == "reference" and self.kernels() == "reference":   # one compare per call otherwise
             return reference_next_states(self.ensemble, self.normalizer, obs, act, noise)
         c = self.weights()
         e, n, d = obs.shape

@@ -12,9 +12,10 @@ from __future__ import annotations
 import functools
 import os
 import shutil
+import sys
 import threading
 from collections.abc import Iterator
-from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
+from http.server import ThreadingHTTPServer
 from pathlib import Path
 
 import pytest
@@ -24,21 +25,10 @@ HTML_DIR = BOOK_ROOT / "_build" / "html"
 SCREENSHOT_DIR = Path(__file__).resolve().parent / "screenshots"
 OPT_IN_VAR = "MBRL_BROWSER_TESTS"
 
-# Debian's real binary first: the /usr/bin/chromium wrapper script works too but prints a
-# shell warning on every start. CHROMIUM_PATH overrides both.
-CHROMIUM_CANDIDATES = ("/usr/lib/chromium/chromium", "/usr/bin/chromium")
-# Flags measured to work headless on this kind of machine (no GPU, root, no network); the
-# last three keep Chromium from calling home, which the offline check would flag.
-CHROMIUM_ARGS = [
-    "--headless=new",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-dev-shm-usage",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
+# The Chromium binaries, flags and quiet file server that `make pdf` uses too (book/_ext/book_pdf.py).
+sys.path.insert(0, str(BOOK_ROOT / "book" / "_ext"))
+from book_pdf import CHROMIUM_ARGS, CHROMIUM_CANDIDATES, QuietHandler  # noqa: E402
+
 VIEWPORT = {"width": 1280, "height": 900}
 # A phone held upright (the width of an iPhone 12-15); the theme switches to its drawer layout
 # below 992 px.
@@ -78,13 +68,6 @@ def find_chromium() -> str:
     )
 
 
-class _QuietHandler(SimpleHTTPRequestHandler):
-    """Static file handler that does not print a log line per request."""
-
-    def log_message(self, format: str, *args: object) -> None:
-        pass
-
-
 @pytest.fixture(scope="session")
 def html_dir() -> Path:
     """The built book (``_build/html``); fails if it has not been built."""
@@ -100,7 +83,7 @@ def html_dir() -> Path:
 @pytest.fixture(scope="session")
 def base_url(html_dir: Path) -> Iterator[str]:
     """Serve the built book on 127.0.0.1 at a free port, in a daemon thread."""
-    handler = functools.partial(_QuietHandler, directory=str(html_dir))
+    handler = functools.partial(QuietHandler, directory=str(html_dir))
     server = ThreadingHTTPServer(("127.0.0.1", 0), handler)
     thread = threading.Thread(target=server.serve_forever, name="book-http", daemon=True)
     thread.start()

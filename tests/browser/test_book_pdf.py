@@ -8,15 +8,11 @@ at least as many images in the PDF as the pages show; and math typeset, not left
 from __future__ import annotations
 
 import re
-import sys
 from html import unescape
 from pathlib import Path
 
 import pytest
-
-BOOK_ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(BOOK_ROOT / "book" / "_ext"))
-from book_pdf import PDF_NAME, toc_pages  # noqa: E402
+from book_pdf import PDF_NAME, toc_pages  # book/_ext, on the path through conftest.py
 
 RAW_TEX = re.compile(r"\\(?:begin|end)\{|\\frac|\\mathbb|\\hat\b|\\sum_|\$\$")
 
