@@ -47,11 +47,11 @@ book: $(STAMP)
 XDIST := -n 2 --dist loadfile --no-loadscope-reorder
 PYTEST := MBRL_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(VENV)/bin/pytest -q -p no:cacheprovider
 # Every notebook runs under --nbval-lax, in one session with the unit tests and the docstrings'
-# examples. Chapter 01 is checked strictly all the same: every code cell of it carries the tag
+# examples. Chapter 01 (both its pages) is checked strictly all the same: every code cell of it carries the tag
 # nbval-check-output (or nbval-ignore-output, as --nbval would honour), which --nbval-lax compares
 # exactly as --nbval does (tests/test_notebooks_meta.py holds every cell to one of the two).
 # The notebooks are listed longest first; a notebook not named here still runs (appended at the end).
-LONGEST_FIRST := $(patsubst %,notebooks/%.ipynb,06_mbpo 04_ablations 05_cem 08_beyond 03_mpc 07_results 02_dynamics_models 01_simulation_lemma 00_getting_started)
+LONGEST_FIRST := $(patsubst %,notebooks/%.ipynb,06_mbpo 04_ablations 05_cem_in_the_loop 08_beyond 03_mpc 05_cem 02_dynamics_models 08_beyond_full_scale 01_dependence_at_work 07_precision_and_curves 01_simulation_lemma 07_results 03_mpc_full_scale 00_getting_started)
 LAX_NOTEBOOKS := $(LONGEST_FIRST) $(filter-out $(LONGEST_FIRST),$(sort $(wildcard notebooks/*.ipynb)))
 RUFF := $(VENV)/bin/ruff check mbrl_lib tests benchmarks book/media book/_ext notebooks
 SLOW_TESTS := tests/test_packaging.py tests/test_one_writer.py tests/test_robustness.py tests/test_sweep.py

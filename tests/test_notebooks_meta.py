@@ -90,13 +90,33 @@ def test_no_references_the_reader_cannot_follow(nb):
             assert m is None, f"{nb.name}: markdown cell {i} says '{m.group(0)}'"
 
 
-@pytest.mark.parametrize("nb", NOTEBOOKS, ids=lambda p: p.stem)
-def test_chapter_has_exercises_with_solutions_in_dropdowns(nb):
-    text = "\n".join(source(c) for c in cells(nb) if c["cell_type"] == "markdown")
-    if nb.stem.startswith("00_"):
-        pytest.skip("the getting-started tour has no exercises")
-    assert "## Exercises" in text, f"{nb.name} has no Exercises section"
-    assert ":class: dropdown" in text, f"{nb.name}: solutions should be hidden in dropdowns"
+# A chapter is its notebook, plus a second page (notebooks/NN_*.ipynb, a section of NN in the
+# toc) where the chapter is too long for one page.
+CHAPTERS = sorted({nb.stem[:2] for nb in NOTEBOOKS})
+
+
+def chapter_pages(chapter: str) -> list[Path]:
+    return [nb for nb in NOTEBOOKS if nb.stem[:2] == chapter]
+
+
+def test_a_chapters_second_page_is_a_section_of_it_in_the_toc():
+    toc = (ROOT / "_toc.yml").read_text()
+    for chapter in CHAPTERS:
+        pages = chapter_pages(chapter)
+        assert len(pages) <= 2, f"chapter {chapter} has {len(pages)} notebooks: {pages}"
+        if len(pages) == 2:
+            first, second = sorted(pages, key=lambda p: toc.index(f"notebooks/{p.stem}"))
+            between = toc[toc.index(f"file: notebooks/{first.stem}\n"):toc.index(f"notebooks/{second.stem}")]
+            assert between.rstrip().endswith("sections:\n          - file:".rstrip()), (
+                f"{second.name} should be listed as the section of {first.name} in _toc.yml")
+
+
+@pytest.mark.parametrize("chapter", [c for c in CHAPTERS if c != "00"])
+def test_chapter_has_exercises_with_solutions_in_dropdowns(chapter):
+    # on one of its pages (the getting-started tour, chapter 00, has none)
+    text = "\n".join(source(c) for nb in chapter_pages(chapter) for c in cells(nb) if c["cell_type"] == "markdown")
+    assert "## Exercises" in text, f"chapter {chapter} has no Exercises section"
+    assert ":class: dropdown" in text, f"chapter {chapter}: solutions should be hidden in dropdowns"
 
 
 @pytest.mark.parametrize("nb", NOTEBOOKS, ids=lambda p: p.stem)
@@ -182,18 +202,21 @@ def test_make_test_runs_every_notebook_once_and_chapter_01_strictly():
 def test_chapter_01_is_checked_as_strictly_as_nbval_would():
     # --nbval-lax compares a cell's outputs only where the cell is tagged nbval-check-output;
     # --nbval compares every cell but those tagged nbval-ignore-output. With every code cell of
-    # chapter 01 carrying one of the two, the lax session checks it exactly as --nbval would.
-    # Ignored: the interactive explorer (its widget state) and the run-time cell, nothing else.
-    nb = ROOT / "notebooks" / "01_simulation_lemma.ipynb"
-    code = [c for c in cells(nb) if c["cell_type"] == "code"]
+    # chapter 01 (both its pages) carrying one of the two, the lax session checks it exactly as
+    # --nbval would. Ignored: the interactive explorer (its widget state) and each page's run-time
+    # cell, nothing else.
+    pages = sorted((ROOT / "notebooks").glob("01_*.ipynb"))
+    assert [p.stem for p in pages] == ["01_dependence_at_work", "01_simulation_lemma"], pages
     ignored = []
-    for i, c in enumerate(code):
-        tags = set(c["metadata"].get("tags", []))
-        assert len(tags & {"nbval-check-output", "nbval-ignore-output"}) == 1, (
-            f"code cell {i} of {nb.name} needs exactly one of nbval-check-output / nbval-ignore-output: {sorted(tags)}")
-        if "nbval-ignore-output" in tags:
-            ignored.append(source(c).splitlines()[0])
-    assert len(ignored) == 2 and ignored[0].startswith("def explore(") and "How long the chapter took" in ignored[1], ignored
+    for nb in pages:
+        for i, c in enumerate(c for c in cells(nb) if c["cell_type"] == "code"):
+            tags = set(c["metadata"].get("tags", []))
+            assert len(tags & {"nbval-check-output", "nbval-ignore-output"}) == 1, (
+                f"code cell {i} of {nb.name} needs exactly one of nbval-check-output / nbval-ignore-output: {sorted(tags)}")
+            if "nbval-ignore-output" in tags:
+                ignored.append(source(c).splitlines()[0])
+    assert len(ignored) == 3 and sum(line.startswith("def explore(") for line in ignored) == 1, ignored
+    assert sum("How long the chapter took" in line for line in ignored) == 2, ignored
 
 
 @pytest.mark.parametrize("nb", NOTEBOOKS, ids=lambda p: p.stem)

@@ -819,3 +819,40 @@ def test_mpc_collection_plans_only_recording_envs_with_the_same_episodes():
     assert min(sizes_mask) < 3 * 50 and max(sizes_mask) == 3 * 50
     for f in with_mask.transitions:
         np.testing.assert_array_equal(with_mask.transitions[f], without.transitions[f])
+
+
+def test_cem_refits_rebuilt_from_the_recorded_scores_are_cems_own():
+    # The book draws CEM's iterations from what its objective saw (mbrl_lib.planning.trace):
+    # with alpha = 1 every refit is the elites' mean and std, so the last rebuilt refit must be
+    # the planner's final distribution, for each of several planning problems, and each
+    # iteration's elites must be the top scores of that iteration.
+    from mbrl_lib.planning.trace import ScoreRecorder, cem_refits
+
+    target = torch.tensor([0.3, -0.6])
+    recorder = ScoreRecorder(lambda start_obs, actions: -((actions - target) ** 2).sum((-1, -2)))
+    cem = CEM(40, 3, [-1.0, -1.0], [1.0, 1.0], num_iters=4, num_elites=6, alpha=1.0, seed=3)
+    cem.plan(torch.zeros(2, 1), recorder)
+    assert len(recorder.calls) == 4 and recorder.calls[0][0].shape == (2, 40, 3, 2)
+    for problem in (0, 1):
+        refits = cem_refits(recorder.calls, num_elites=6, problem=problem)
+        assert torch.allclose(refits[-1]["mean"], cem.last_mean[problem])
+        assert torch.allclose(refits[-1]["std"], cem.last_std[problem])
+        for it in refits:
+            assert int(it["elite"].sum()) == 6
+            assert it["scores"][it["elite"]].min() >= it["scores"][~it["elite"]].max()
+
+
+def test_draw_gaussian_ellipse_is_the_one_sigma_box_of_the_gaussian():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mbrl_lib.experiments.plots import draw_gaussian_ellipse
+
+    fig, ax = plt.subplots()
+    patch = draw_gaussian_ellipse(ax, torch.tensor([0.2, -0.1]), torch.tensor([0.05, 0.3]), ec="red")
+    assert patch in ax.patches and not patch.get_fill()
+    assert patch.center == (pytest.approx(0.2), pytest.approx(-0.1))
+    assert (patch.width, patch.height) == (pytest.approx(0.1), pytest.approx(0.6))
+    plt.close(fig)

@@ -65,6 +65,19 @@ def book_figure_least_scale() -> float:
     return MIN_SCREEN_TEXT_PX / (book_style_smallest_font() / 72 * dpi)
 
 
+def draw_gaussian_ellipse(ax, mean, std, **style):
+    """Draw the 1-sigma ellipse of a 2-D diagonal Gaussian on ``ax``: axis-aligned, half-axes ``std``.
+
+    ``mean`` and ``std`` are length-2 sequences or tensors; ``style`` goes to matplotlib's
+    ``Ellipse`` (``fill=False`` unless given). Returns the patch.
+    """
+    from matplotlib.patches import Ellipse
+
+    mean, std = [float(v) for v in mean], [float(v) for v in std]
+    style.setdefault("fill", False)
+    return ax.add_patch(Ellipse((mean[0], mean[1]), 2 * std[0], 2 * std[1], **style))
+
+
 LABELS = {
     "eval_return": "evaluation return (mean over episodes)",
     "dynamics_loss": "dynamics loss (normalized MSE)",

@@ -442,18 +442,13 @@ class TooWideWarning(UserWarning):
     """A table or display equation is wider than the text column (it scrolls sideways)."""
 
 
-class PageTooTallWarning(UserWarning):
-    """A page is taller on a phone than the book's target (issue 50: about 20,000 px). Reported,
-    not failed: the prose of chapters 01, 03 and 05 alone is 11,000-13,000 px there, so they
-    meet it only when split into two pages each."""
-
-
 # The matplotlib figures of the chapters' cells, as rendered: file, drawn and shown widths.
 FIGURES_JS = r"""() => [...document.querySelectorAll("article.bd-article .cell_output img")]
   .filter(img => img.naturalWidth > 0 && /\.png(\?|$)/.test(img.getAttribute("src") || ""))
   .map(img => ({src: img.getAttribute("src"), natural: img.naturalWidth,
                 shown: img.getBoundingClientRect().width}))"""
-# The tallest a page may be in a phone's window (390 px wide), before its dropdowns open.
+# The tallest a page may be in a phone's window (390 px wide), before its dropdowns open (the
+# book's target, issue 50); the long chapters 1, 3, 5, 7 and 8 have a second page to meet it.
 MAX_PHONE_PAGE_HEIGHT = 20_000
 
 
@@ -771,11 +766,9 @@ def test_page(docname: str, context, base_url: str, html_dir: Path, screenshot_d
                else "mbrl-book.js did not keep it readable (is it in the book's style?)")
         problems.append(f"{item}: {fix}")
     if window == "phone" and layout["height"] > MAX_PHONE_PAGE_HEIGHT:
-        warnings.warn(
-            f"{docname}: {layout['height']} px tall on a phone (the target is at most "
-            f"{MAX_PHONE_PAGE_HEIGHT}): put long listings in dropdowns, or split the chapter",
-            PageTooTallWarning, stacklevel=1,
-        )
+        problems.append(
+            f"{layout['height']} px tall on a phone (at most {MAX_PHONE_PAGE_HEIGHT}): put long "
+            "listings in dropdowns, or give the chapter a second page (a section of it in _toc.yml)")
 
     print(
         f"{docname} ({window}): {elapsed:.2f} s, {layout['height']} px tall, {math['math']} math, "
