@@ -29,8 +29,10 @@ kept; then all are timed again, and the table shows that second timing of every 
 (``reference``, ``bmm``, ``onednn``, ``int8``, ``bfloat16`` where native; ms per call), which one
 was kept, how far the kept one is from the best single candidate of the second timing (the
 issue's bound: 3%), the model's GFLOP/s in the kept call (fp32-equivalent FLOPs) as a fraction of
-the fastest fp32 matmul measured in the same run (the ``limit``), and how much slower the rule's
-float32 path (:func:`mbrl_lib.hardware.cpu_gemm_backend`) is than the kept one.
+the fastest fp32 matmul measured in the same run (the ``limit``), the best fused float32 call as a
+fraction of the limit measured in turn with it (:func:`interleaved_fraction`: the one-thread
+matmul rate of a VM drifts between minutes), and how much slower the rule's float32 path
+(:func:`mbrl_lib.hardware.cpu_gemm_backend`) is than the kept one.
 """
 
 from __future__ import annotations
@@ -75,6 +77,31 @@ def limit_gflops(repeats: int) -> float:
     if torch.backends.mkldnn.is_available():
         rates += [matmul_gflops(torch.float32, 4096, 256, 256, repeats, onednn=True, packed=p) for p in (False, True)]
     return max(rates)
+
+
+def interleaved_fraction(model, make_policy, backend: str, start: np.ndarray, gflop: float,
+                         rounds: int, repeats: int) -> tuple[float, float, float]:
+    """The float32 call on ``backend`` as a fraction of the fp32 limit, both measured in turn.
+
+    This VM's one-thread matmul rate drifts by up to a third between minutes, so a limit taken
+    at the start and end of a run can belong to another speed phase than the call it divides.
+    Here each round measures the limit (:func:`limit_gflops`) and then times one planning call;
+    returns the median over rounds of the per-round fraction, and its lowest and highest.
+    """
+    before = model.inference_backend
+    try:
+        model.inference_backend = backend
+        policy = make_policy(torch.float32)
+        policy(start)   # warm-up: prepares the packed weights
+        fractions = []
+        for _ in range(rounds):
+            limit = limit_gflops(repeats)
+            t0 = time.perf_counter()
+            policy(start)
+            fractions.append(gflop / (time.perf_counter() - t0) / limit)
+    finally:
+        model.inference_backend = before
+    return float(np.median(fractions)), min(fractions), max(fractions)
 
 
 def mbrl_lib_pets_call(cfg, task, obs: np.ndarray):
@@ -218,19 +245,24 @@ def main(argv: list[str] | None = None) -> int:
             gflop = mpc_loop.planning_cost(cfg, model, task)["model_gflop_per_decision"] * p
             rule = planning_kernels.candidate_name(cpu_gemm_backend(), "float32")
             cells = [f"{ms[c]:.1f}" if c in ms else "-" for c in ("reference", "bmm", "onednn", "int8", "bfloat16")]
+            fused = min((c for c in ("bmm", "onednn") if c in ms), key=ms.get)
+            paired = interleaved_fraction(model, make_policy, fused, start, gflop, rounds, repeats)
             rows.append((shape, p, cells, kept, ms[kept] / best_single - 1, gflop / (ms[kept] / 1e3),
-                         gflop / (min(ms[c] for c in ("bmm", "onednn") if c in ms) / 1e3), ms[rule] / ms[kept]))
+                         gflop / (ms[fused] / 1e3), paired, ms[rule] / ms[kept]))
             print(f"  {shape}, {p} episode(s): timed in {time.perf_counter() - t0:.0f} s", flush=True)
     if args.mbrl_lib:
         side_by_side(rounds)
     limit = max(limit, limit_gflops(repeats))
     print(f"\nfp32 matmul limit, the higher of the two measurements: {limit:.0f} GFLOP/s\n")
     print("| shape | P | " + " | ".join(["reference", "bmm", "onednn", "int8", "bfloat16"]) +
-          " | kept | kept vs best | kept GFLOP/s (of fp32 limit) | best fp32 fused GFLOP/s (of limit) | rule's path vs kept |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
-    for shape, p, cells, kept, gap, rate, fp32_rate, rule_ratio in rows:
+          " | kept | kept vs best | kept GFLOP/s (of fp32 limit) | best fp32 fused GFLOP/s (of limit) |"
+          " best fp32 fused, paired with the limit: median (range) | rule's path vs kept |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for shape, p, cells, kept, gap, rate, fp32_rate, (paired, low, high), rule_ratio in rows:
         print(f"| {shape} | {p} | " + " | ".join(cells) + f" | {kept} | {gap:+.1%} | {rate:.0f} ({rate / limit:.0%}) | "
-              f"{fp32_rate:.0f} ({fp32_rate / limit:.0%}) | {rule_ratio:.2f}x |")
+              f"{fp32_rate:.0f} ({fp32_rate / limit:.0%}) | {paired:.0%} ({low:.0%}-{high:.0%}) | {rule_ratio:.2f}x |")
+    print("\n(of limit: against the higher of the two limit measurements above; paired: each round measures "
+          "the limit, then times one call, and divides the two, so that both come from one speed phase)")
     print(f"\nload average at end {os.getloadavg()[0]:.2f} (the timings are of one thread; another busy "
           "process on the two cores slows every candidate alike, the ratios less than the times)")
     return 0
