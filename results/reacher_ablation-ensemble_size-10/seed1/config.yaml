@@ -16,6 +16,7 @@ model_head: deterministic
 learning_rate: 0.001
 train_batch_size: 512
 num_agent_train_steps_per_iter: 1000
+model_train_epochs: null
 model_bootstrap: false
 mpc_strategy: random
 mpc_horizon: 10
@@ -51,6 +52,8 @@ mbpo_rollout_length: 0
 mbpo_rollouts_per_update: 1
 mbpo_real_ratio: null
 mbpo_model_buffer_size: 1000000
+mbpo_rollout_member: mean
+mbpo_rollout_chunk: 1
 device: cpu
 num_threads: 1
 progress: false
