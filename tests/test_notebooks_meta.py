@@ -10,6 +10,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+import yaml
 
 from mbrl_lib.experiments.plots import book_style_smallest_font
 
@@ -100,15 +101,16 @@ def chapter_pages(chapter: str) -> list[Path]:
 
 
 def test_a_chapters_second_page_is_a_section_of_it_in_the_toc():
-    toc = (ROOT / "_toc.yml").read_text()
+    toc = yaml.safe_load((ROOT / "_toc.yml").read_text())
+    sections = {entry["file"]: [s["file"] for s in entry.get("sections", [])]
+                for part in toc["parts"] for entry in part["chapters"]}
     for chapter in CHAPTERS:
-        pages = chapter_pages(chapter)
+        pages = [f"notebooks/{nb.stem}" for nb in chapter_pages(chapter)]
         assert len(pages) <= 2, f"chapter {chapter} has {len(pages)} notebooks: {pages}"
         if len(pages) == 2:
-            first, second = sorted(pages, key=lambda p: toc.index(f"notebooks/{p.stem}"))
-            between = toc[toc.index(f"file: notebooks/{first.stem}\n"):toc.index(f"notebooks/{second.stem}")]
-            assert between.rstrip().endswith("sections:\n          - file:".rstrip()), (
-                f"{second.name} should be listed as the section of {first.name} in _toc.yml")
+            chapter_file = [p for p in pages if p in sections]   # the second page is no chapter of its own
+            assert len(chapter_file) == 1 and sections[chapter_file[0]] == [p for p in pages if p not in chapter_file], (
+                f"chapter {chapter}: the second of {pages} should be listed as the first's section in _toc.yml")
 
 
 @pytest.mark.parametrize("chapter", [c for c in CHAPTERS if c != "00"])
